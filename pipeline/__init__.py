@@ -1,0 +1,18 @@
+"""smcog: common-gripper design for a family of sheet-metal parts (SM-COG).
+
+The data flow, one module per stage, top to bottom:
+
+parts -> boundary -> quality -> candidates -> features -> matches -> cover -> design
+
+Every stage writes Parquet under the run folder (see :mod:`pipeline.store`).
+"""
+import os as _os
+from pathlib import Path as _Path
+
+# numba caches compiled kernels here; it must be writable (a clean clone, CI, a read-only site).
+_os.environ.setdefault(
+    "NUMBA_CACHE_DIR",
+    str(_Path(__file__).resolve().parent.parent / ".cache" / "numba"),
+)
+
+__version__ = "0.1.0"

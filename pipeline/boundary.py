@@ -1,0 +1,110 @@
+"""Stage 2, boundary: the paper's mesh reduction to a band along the part's boundaries.
+
+Two triangles are neighbours when they share an edge. A triangle with fewer than 3
+neighbours is a boundary triangle (layer 1); every triangle reached from one in at most
+``m - 1`` further steps is kept with its layer (2..m). That keeps a band along the outer
+boundary and along every inner one (holes, a door's window opening).
+
+An edge shared by three or more triangles (a T-junction) counts as interior here.
+"""
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import InputError
+
+
+def face_geometry(vertices, faces):
+    """Centroids, unit normals and areas.
+
+    Returns
+    -------
+    centroids : (f, 3) float64
+    normals : (f, 3) float64
+        Unit normals; zero rows for zero-area triangles.
+    areas : (f,) float64
+    """
+    tri = vertices[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
+    return tri.mean(axis=1), normals, norm / 2.0
+
+
+def adjacency(faces):
+    """Edge-sharing adjacency of triangles.
+
+    Parameters
+    ----------
+    faces : (f, 3) int64
+
+    Returns
+    -------
+    graph : (f, f) scipy.sparse.csr_matrix
+        1 where two triangles share an edge.
+    neighbours : (f,) int64
+        How many of each triangle's three edges it shares with another triangle.
+    """
+    f = len(faces)
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 3, 2), axis=2).reshape(-1, 2)
+    _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    edge_id = edge_id.reshape(-1)
+    owner = np.repeat(np.arange(f), 3)
+    neighbours = (edge_count[edge_id] >= 2).reshape(f, 3).sum(axis=1)
+    inc = sp.csr_matrix((np.ones(len(edge_id)), (owner, edge_id)), shape=(f, len(edge_count)))
+    graph = (inc @ inc.T).tocsr()
+    graph.setdiag(0)
+    graph.eliminate_zeros()
+    graph.data[:] = 1
+    return graph, neighbours
+
+
+def layers(faces, m):
+    """Layer of every triangle in the boundary band: 1 boundary, up to ``m``; 0 outside.
+
+    Returns
+    -------
+    layer : (f,) int8
+    """
+    graph, neighbours = adjacency(faces)
+    layer = np.zeros(len(faces), dtype=np.int8)
+    front = neighbours < 3
+    layer[front] = 1
+    for k in range(2, m + 1):
+        if not front.any():
+            break
+        reached = (graph @ front.astype(np.float64)) > 0
+        front = reached & (layer == 0)
+        layer[front] = k
+    return layer
+
+
+def band(part, m):
+    """The boundary band of a part, as columns of the boundary table.
+
+    Raises
+    ------
+    InputError
+        The mesh has no boundary (a closed surface) or no triangle of non-zero area in it.
+    """
+    faces = part.faces
+    ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    layer = np.zeros(len(faces), dtype=np.int8)
+    if ok.any():
+        layer[ok] = layers(faces[ok], m)
+    centroids, normals, areas = face_geometry(part.vertices, faces)
+    keep = (layer > 0) & (areas > 0)
+    if not (layer == 1).any():
+        raise InputError(
+            f"{part.path}: the mesh is closed (no boundary edge), so it has no boundary band; "
+            "a sheet part must be an open surface"
+        )
+    if keep.sum() < 3:
+        raise InputError(f"{part.path}: fewer than 3 boundary triangles of non-zero area")
+    face = np.flatnonzero(keep)
+    return {
+        "part": [part.name] * len(face),
+        "face": face.astype(np.int64),
+        "x": centroids[face, 0], "y": centroids[face, 1], "z": centroids[face, 2],
+        "nx": normals[face, 0], "ny": normals[face, 1], "nz": normals[face, 2],
+        "layer": layer[face],
+    }

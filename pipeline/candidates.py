@@ -1,0 +1,73 @@
+"""Stage 4, candidates: every grasp in the window with its contacts, Q and feature vector.
+
+Rows (one Parquet file per part): ``part, candidate`` (0 = highest Q), ``face_0..2``
+(contact face ids in canonical order), ``q``, ``v``, the feature vector ``side_0..2``,
+``polar_0..2``, ``azimuth_0..2`` and its binned columns ``bin_0..2``.
+
+The features table holds every view of every candidate (see :mod:`pipeline.features`)
+with the same columns, ``view`` added; the similarity join reads it.
+"""
+import math
+
+import numpy as np
+import pyarrow as pa
+
+from . import features
+
+FEATURE_COLUMNS = ["side_0", "side_1", "side_2", "polar_0", "azimuth_0",
+                   "polar_1", "azimuth_1", "polar_2", "azimuth_2"]
+
+
+def bin_width(tol):
+    """Log-width of a side bin: the width of one candidate's match range."""
+    return math.log((1.0 + tol) / (1.0 - tol))
+
+
+def _feature_columns(sides, angles, h):
+    cols = {"side_0": sides[:, 0], "side_1": sides[:, 1], "side_2": sides[:, 2]}
+    for k in range(3):
+        cols[f"polar_{k}"] = angles[:, 2 * k]
+        cols[f"azimuth_{k}"] = angles[:, 2 * k + 1]
+    for k in range(3):
+        cols[f"bin_{k}"] = np.floor(np.log(sides[:, k]) / h).astype(np.int32)
+    return cols
+
+
+def build(w, band, summary, cfg):
+    """Candidates and feature views of one part.
+
+    Parameters
+    ----------
+    w : pipeline.quality.PartWindow
+        The part's filled triples (sorted positions) and values.
+    band : dict
+        The part's boundary table columns.
+
+    Returns
+    -------
+    candidates, views : pyarrow.Table
+    """
+    keep = (w.values >= summary["v_min"]) & (w.values <= summary["v_hi"])
+    values = w.values[keep]
+    rank = np.lexsort((np.arange(len(values)), -values))
+    values = values[rank]
+    triples = w.order[w.triples[keep][rank]].astype(np.int64)   # band rows
+    pts = np.column_stack([band["x"], band["y"], band["z"]])
+    nrm = np.column_stack([band["nx"], band["ny"], band["nz"]])
+    face = np.asarray(band["face"], dtype=np.int64)
+    order, sides, angles = features.canonical(pts, nrm, face, triples)
+    tol = cfg["matches"]["distance_tolerance"]
+    h = bin_width(tol)
+    q = values / summary["v_max"]
+    n = len(values)
+    cand = {"part": pa.array([w.name] * n, pa.string()), "candidate": np.arange(n, dtype=np.int64)}
+    for k in range(3):
+        cand[f"face_{k}"] = face[order[:, k]]
+    cand["q"] = q
+    cand["v"] = values
+    cand.update(_feature_columns(sides, angles, h))
+    ratio = (1.0 + tol) / (1.0 - tol)
+    vc, vv, vs, va = features.views(pts, nrm, order, sides, ratio)
+    view = {"part": pa.array([w.name] * len(vc), pa.string()), "candidate": vc, "view": vv, "q": q[vc]}
+    view.update(_feature_columns(vs, va, h))
+    return pa.table(cand), pa.table(view)

@@ -1,0 +1,73 @@
+"""Command line: ``python -m pipeline run DIR [--config FILE] [--out DIR] [--set k=v ...]``.
+
+Exit status: 0 a verified design; 2 bad input (one line naming the file and the
+problem); 3 the run completed but no set of grasps serves every part; 4 a design failed
+its verification.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .errors import InputError, VerificationError
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="design a common gripper for a folder of part meshes")
+    r.add_argument("parts", help="folder of part meshes (STL, OBJ, PLY, OFF)")
+    r.add_argument("--config", default=None, help="TOML config (default: built-in defaults)")
+    r.add_argument("--out", default=None, help="run folder (default: runs/<parts folder name>)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set quality.measure=trace (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="print only the result")
+    e = sub.add_parser("example", help="write the built-in example family of parts")
+    e.add_argument("folder")
+    return p
+
+
+def describe(result, out):
+    lines = []
+    if result["grasps"] == 0:
+        lines.append("NO DESIGN: no set of grasps serves every part.")
+        if result["uncovered"]:
+            lines.append(f"  parts no grasp serves: {', '.join(result['uncovered'])}")
+    elif result["common"]:
+        lines.append(f"common grasp for all {len(result['parts'])} parts "
+                     f"({result['grasps_common_to_all']} distinct part-set winners; best shown)")
+    else:
+        lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
+    w = result["window"]
+    lines.append(f"  window Q_min = {w['q_min']:.4f}, Q_max = {w['q_max']:.4f}; "
+                 f"candidates {sum(result['candidates'].values()):,}; "
+                 f"{result['verified_placements']} placements verified")
+    s = result["seconds"]
+    lines.append("  seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in s.items())
+                 + f"; peak RSS {result['peak_rss_gib']:.2f} GiB")
+    lines.append(f"  design: {out / 'design.json'}")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    if args.command == "example":
+        from . import examples
+        for path in examples.write_family(args.folder):
+            print(path)
+        return 0
+    from . import config, run
+    log = (lambda *a, **k: None) if args.quiet else (
+        lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True))
+    try:
+        cfg = config.load(args.config, args.overrides)
+        out = Path(args.out) if args.out else Path("runs") / Path(args.parts).resolve().name
+        result = run.run(args.parts, out, cfg, log=log)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except VerificationError as e:
+        print(f"verification failed: {e}", file=sys.stderr)
+        return 4
+    print(describe(result, out))
+    return 0 if result["grasps"] else 3

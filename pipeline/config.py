@@ -1,0 +1,130 @@
+"""Run configuration: TOML files plus ``--set section.key=value`` overrides, validated.
+
+Every key has a default here; a config file or an override may change any of them, and
+an unknown key or a value of the wrong type is an :class:`~pipeline.errors.InputError`.
+"""
+import copy
+import hashlib
+import json
+import tomllib
+from pathlib import Path
+
+from .errors import InputError
+
+DEFAULTS = {
+    "mesh": {"units": "mm"},
+    "boundary": {"layers": 5},
+    "quality": {
+        "measure": "trace",
+        "beta": 200000,
+        "histogram_bins": 8192,
+        "sample_size": 1000000,
+        "seed": 0,
+    },
+    "candidates": {
+        "min_clamp_spacing": 50.0,
+        "min_height_ratio": 0.05,
+        "max_memory_gib": 6.0,
+    },
+    "matches": {"distance_tolerance": 0.05, "friction": 0.7},
+    "verify": {"surface_tolerance": 1e-6},
+}
+
+UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+MEASURES = ("paper", "trace")
+
+
+def _coerce(text, like, key):
+    if isinstance(like, bool):
+        if text.lower() in ("true", "1", "yes"):
+            return True
+        if text.lower() in ("false", "0", "no"):
+            return False
+        raise InputError(f"--set {key}={text}: expected true or false")
+    try:
+        if isinstance(like, int):
+            return int(float(text)) if float(text).is_integer() else int(text)
+        if isinstance(like, float):
+            return float(text)
+    except ValueError:
+        raise InputError(f"--set {key}={text}: expected a number") from None
+    return text
+
+
+def load(path=None, overrides=()):
+    """Load a config.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        TOML file; None gives the defaults.
+    overrides : sequence of str
+        ``section.key=value`` strings applied after the file.
+
+    Returns
+    -------
+    dict
+        The validated config, every section and key present.
+    """
+    cfg = copy.deepcopy(DEFAULTS)
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"{path}: config file not found") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"{path}: not valid TOML: {e}") from None
+        for section, values in data.items():
+            if section not in cfg or not isinstance(values, dict):
+                raise InputError(f"{path}: unknown section [{section}]")
+            for key, value in values.items():
+                if key not in cfg[section]:
+                    raise InputError(f"{path}: unknown key {section}.{key}")
+                cfg[section][key] = value
+    for item in overrides:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise InputError(f"--set {item}: expected section.key=value")
+        key, text = item.split("=", 1)
+        section, name = key.split(".", 1)
+        if section not in cfg or name not in cfg[section]:
+            raise InputError(f"--set {item}: unknown key {key}")
+        cfg[section][name] = _coerce(text, DEFAULTS[section][name], key)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg):
+    """Raise :class:`InputError` naming the first bad value."""
+
+    def number(section, key, lo=None, lo_open=False, hi=None):
+        v = cfg[section][key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"config {section}.{key} = {v!r}: expected a number")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise InputError(f"config {section}.{key} = {v}: must be {'>' if lo_open else '>='} {lo}")
+        if hi is not None and v > hi:
+            raise InputError(f"config {section}.{key} = {v}: must be <= {hi}")
+
+    if cfg["mesh"]["units"] not in UNITS:
+        raise InputError(f"config mesh.units = {cfg['mesh']['units']!r}: expected one of {sorted(UNITS)}")
+    number("boundary", "layers", 1)
+    if cfg["quality"]["measure"] not in MEASURES:
+        raise InputError(f"config quality.measure = {cfg['quality']['measure']!r}: expected 'paper' or 'trace'")
+    number("quality", "beta", 1)
+    number("quality", "histogram_bins", 16, hi=1 << 16)
+    number("quality", "sample_size", 1000)
+    number("candidates", "min_clamp_spacing", 0)
+    number("candidates", "min_height_ratio", 0, hi=0.86)
+    number("candidates", "max_memory_gib", 0, lo_open=True)
+    number("matches", "distance_tolerance", 0, lo_open=True, hi=0.5)
+    number("matches", "friction", 0, lo_open=True)
+    number("verify", "surface_tolerance", 0, lo_open=True)
+    for key in ("layers", "beta", "histogram_bins", "sample_size", "seed"):
+        section = "boundary" if key == "layers" else "quality"
+        cfg[section][key] = int(cfg[section][key])
+
+
+def digest(cfg):
+    """A short hash of the config, for manifests and the nightly job."""
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]

@@ -1,0 +1,142 @@
+"""Stage 7, design: the end-effector (contacts and clamp axes in the gripper frame), the
+placement of every part it serves, and their re-verification from the part meshes.
+
+The gripper frame is the grasp frame of the reference grasp (see
+:mod:`pipeline.features`). A part's placement maps its matched grasp's frame onto it:
+``transform`` takes part coordinates to gripper coordinates. Verification reloads each
+mesh and checks, for every placement: the faces exist and each point is that face's
+centroid (on the surface), the transform is rigid, every contact-to-contact distance is
+within tolerance of the gripper's, and every clamp axis lies in the friction cone.
+"""
+import math
+
+import numpy as np
+
+from . import boundary, features, parts
+from .errors import VerificationError
+
+
+def _axis_angle_deg(a, b):
+    c = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(min(1.0, c)))
+
+
+def _pair_distances(p):
+    return np.array([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
+
+
+def placement(mesh_part, faces):
+    """Labelled contacts of a part: points and normals of ``faces`` and the part->grasp transform."""
+    centroids, normals, _ = boundary.face_geometry(mesh_part.vertices, mesh_part.faces[faces])
+    rot, origin = features.frame(centroids)
+    transform = np.eye(4)
+    transform[:3, :3] = rot
+    transform[:3, 3] = -rot @ origin
+    return centroids, normals, transform
+
+
+def build(cover, candidates, matches, loaded, cfg):
+    """The design document.
+
+    Parameters
+    ----------
+    cover : dict
+        From :func:`pipeline.cover.choose`.
+    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q)
+    matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
+    loaded : dict of name -> pipeline.parts.Part
+    """
+    grasps = []
+    for g in cover["grasps"]:
+        ref_part, ref_cand = g["part"], g["candidate"]
+        f0, f1, f2, q_ref = candidates[(ref_part, ref_cand)]
+        ref_faces = np.array([f0, f1, f2])
+        pts, nrm, T = placement(loaded[ref_part], ref_faces)
+        contacts = (T[:3, :3] @ pts.T).T + T[:3, 3]
+        axes = (T[:3, :3] @ nrm.T).T
+        places, quality = {}, {}
+        for name in g["parts"]:
+            if name == ref_part:
+                faces, q = ref_faces, q_ref
+            else:
+                mc, mv, q = matches[(ref_part, ref_cand, name)]
+                c0, c1, c2, _ = candidates[(name, mc)]
+                faces = np.array([c0, c1, c2])[features.PERMS[mv]]
+            p, n, t = placement(loaded[name], faces)
+            moved = (t[:3, :3] @ p.T).T + t[:3, 3]
+            d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
+            places[name] = {
+                "transform": t.tolist(),
+                "points": p.tolist(),
+                "normals": n.tolist(),
+                "faces": [int(f) for f in faces],
+                "distance_error": ((d_p - d_g) / d_g).tolist(),
+                "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(3)],
+            }
+            quality[name] = float(q)
+        grasps.append({
+            "parts": list(g["parts"]),
+            "reference": {"part": ref_part, "candidate": int(ref_cand)},
+            "worst_q": float(g["worst_q"]),
+            "quality": quality,
+            "contacts": contacts.tolist(),
+            "axes": axes.tolist(),
+            "placements": places,
+        })
+    return {
+        "units": "mm",
+        "config": cfg,
+        "common": cover["common"],
+        "uncovered": cover["uncovered"],
+        "grasps": grasps,
+    }
+
+
+def verify(design, sources, cfg):
+    """Re-check every placement from the part meshes; raise :class:`VerificationError`.
+
+    Parameters
+    ----------
+    sources : dict of name -> path of the part mesh
+    """
+    tol = float(cfg["matches"]["distance_tolerance"])
+    cone = math.degrees(math.atan(float(cfg["matches"]["friction"])))
+    eps = 1e-9
+    checked = 0
+    meshes = {}
+    for gi, g in enumerate(design["grasps"]):
+        contacts = np.array(g["contacts"])
+        axes = np.array(g["axes"])
+        d_g = _pair_distances(contacts)
+        for name, pl in g["placements"].items():
+            where = f"grasp {gi}, part {name}"
+            if name not in meshes:
+                meshes[name] = parts.load(sources[name], cfg["mesh"]["units"])
+            m = meshes[name]
+            faces = np.array(pl["faces"])
+            if faces.min() < 0 or faces.max() >= len(m.faces):
+                raise VerificationError(f"{where}: face id out of range for {sources[name]}")
+            tri = m.vertices[m.faces[faces]]
+            pts = np.array(pl["points"])
+            size = float(np.ptp(m.vertices, axis=0).max())
+            if np.abs(tri.mean(axis=1) - pts).max() > cfg["verify"]["surface_tolerance"] * size:
+                raise VerificationError(f"{where}: a contact point is not on its face of the surface")
+            cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            nrm = cross / np.linalg.norm(cross, axis=1, keepdims=True)
+            t = np.array(pl["transform"])
+            r = t[:3, :3]
+            if np.abs(r @ r.T - np.eye(3)).max() > 1e-9 or abs(np.linalg.det(r) - 1) > 1e-9 \
+                    or np.abs(t[3] - [0, 0, 0, 1]).max() > 0:
+                raise VerificationError(f"{where}: the transform is not a rigid motion")
+            moved = (r @ pts.T).T + t[:3, 3]
+            err = np.abs(_pair_distances(moved) - d_g) / d_g
+            if err.max() > tol + eps:
+                raise VerificationError(
+                    f"{where}: a contact distance is off by {err.max():.2%} (tolerance {tol:.0%})")
+            for k in range(3):
+                ang = _axis_angle_deg(r @ nrm[k], axes[k])
+                if ang > cone + 1e-7:
+                    raise VerificationError(
+                        f"{where}: clamp {k} axis is {ang:.2f} deg off (friction cone {cone:.2f} deg)")
+            checked += 1
+    return checked

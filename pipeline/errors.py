@@ -1,0 +1,9 @@
+"""Errors the pipeline raises for bad input; the CLI turns them into one clear line and exit 2."""
+
+
+class InputError(ValueError):
+    """Bad user input: names the file (or setting) and what is wrong with it."""
+
+
+class VerificationError(RuntimeError):
+    """A design failed its re-verification against the part meshes."""

@@ -1,0 +1,316 @@
+"""numba kernels that enumerate every 3-subset of a part's boundary triangles.
+
+Three passes over the same triple loop, all parallel over the first index ``i``
+(rows are paired ``t`` with ``n-1-t`` so every parallel item does the same work), all
+exact, all pruned by :func:`_pair_bound` (an upper bound of the measure over every
+third contact ``k`` once ``i, j`` are fixed):
+
+1. :func:`max_pass`: the part's largest valid measure (branch and bound from a seed).
+2. :func:`histogram_pass` counts, per row ``i``, every valid triple with measure in
+   ``[v_lo, v_hi]`` into ``nbins`` equal bins. The row histograms give the exact window
+   (eqs. 6-8) and an exact upper bound of how many rows the fill can write, so it can
+   allocate before it runs.
+3. :func:`fill_pass` writes the triples whose bin lies in ``[bin_lo, bin_hi]`` and
+   whose value is ``<= v_hi`` into each row's own slice (count, prefix-sum, fill).
+
+A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
+near-collinear: the height onto its longest side is ``>= height_ratio`` times that
+side. Both tests use squared side lengths only.
+
+Measures (``measure``): 0 = ``paper``, eq. (2), the norm of the per-axis population
+variances; 1 = ``trace``, their sum (rotation invariant: sum of squared sides / 9).
+"""
+import numpy as np
+from numba import njit, prange
+
+MEASURES = {"paper": 0, "trace": 1}
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure):
+    """Return the measure of triple (i, j, k), or -1.0 when it is not valid.
+
+    ``ax, ay, az`` are the squared coordinate differences of the pair (i, j).
+    """
+    dxik = x[i] - x[k]
+    dyik = y[i] - y[k]
+    dzik = z[i] - z[k]
+    dxjk = x[j] - x[k]
+    dyjk = y[j] - y[k]
+    dzjk = z[j] - z[k]
+    bx = dxik * dxik
+    by = dyik * dyik
+    bz = dzik * dzik
+    cx = dxjk * dxjk
+    cy = dyjk * dyjk
+    cz = dzjk * dzjk
+    a = ax + ay + az
+    b = bx + by + bz
+    c = cx + cy + cz
+    if b < spacing2 or c < spacing2:
+        return -1.0
+    # 16 area^2 from squared sides; height/longest = 2 area / L^2
+    a16 = 2.0 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
+    lmax = max(a, max(b, c))
+    if a16 < 4.0 * height2 * lmax * lmax:
+        return -1.0
+    if measure == 1:
+        return (a + b + c) * (1.0 / 9.0)
+    vx = (ax + bx + cx) * (1.0 / 9.0)
+    vy = (ay + by + cy) * (1.0 / 9.0)
+    vz = (az + bz + cz) * (1.0 / 9.0)
+    return np.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _pair(x, y, z, i, j):
+    dx = x[i] - x[j]
+    dy = y[i] - y[j]
+    dz = z[i] - z[j]
+    return dx * dx, dy * dy, dz * dz
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _axis_bound(xi, xj, lo, hi):
+    """Largest population variance * 9 of {xi, xj, xk} over xk in [lo, hi] (convex in xk)."""
+    d = xi - xj
+    e = xi - lo
+    f = xj - lo
+    g = xi - hi
+    h = xj - hi
+    return d * d + max(e * e + f * f, g * g + h * h)
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _pair_bound(x, y, z, i, j, lo, hi, measure):
+    """Upper bound of the measure of (i, j, k) over every k > j (suffix box ``lo[j], hi[j]``).
+
+    Points sorted along their longest extent make the suffix boxes shrink fast.
+    """
+    bx = _axis_bound(x[i], x[j], lo[j, 0], hi[j, 0]) * (1.0 / 9.0)
+    by = _axis_bound(y[i], y[j], lo[j, 1], hi[j, 1]) * (1.0 / 9.0)
+    bz = _axis_bound(z[i], z[j], lo[j, 2], hi[j, 2]) * (1.0 / 9.0)
+    if measure == 1:
+        return bx + by + bz
+    return np.sqrt(bx * bx + by * by + bz * bz)
+
+
+@njit(cache=True)
+def _suffix_boxes(x, y, z):
+    """Row j: the bounding box of points j+1..n-1 (every k the loops pair with j)."""
+    n = x.shape[0]
+    lo = np.full((n + 1, 3), np.inf)
+    hi = np.full((n + 1, 3), -np.inf)
+    for j in range(n - 1, 0, -1):
+        lo[j - 1, 0] = min(lo[j, 0], x[j])
+        lo[j - 1, 1] = min(lo[j, 1], y[j])
+        lo[j - 1, 2] = min(lo[j, 2], z[j])
+        hi[j - 1, 0] = max(hi[j, 0], x[j])
+        hi[j - 1, 1] = max(hi[j, 1], y[j])
+        hi[j - 1, 2] = max(hi[j, 2], z[j])
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _row_of(t, side, n):
+    if side == 0:
+        return t
+    i = n - 1 - t
+    if i == t:
+        return -1
+    return i
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def max_pass(points, spacing, height_ratio, measure, seed):
+    """Largest measure of a valid triple.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Contact sites (triangle centroids).
+    spacing : float
+        Minimum distance between any two contacts.
+    height_ratio : float
+        Minimum height / longest side (collinearity rejection).
+    measure : int
+        0 paper (eq. 2), 1 trace.
+    seed : float
+        A value no larger than the answer (the measure of some valid triple, or -1);
+        pairs whose bound is below it are skipped.
+
+    Returns
+    -------
+    float
+        The maximum, or -1.0 when the part has no valid triple.
+    """
+    n = points.shape[0]
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    lo, hi = _suffix_boxes(x, y, z)
+    row_max = np.full(n, -1.0)
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = _row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            best = seed
+            for j in range(i + 1, n):
+                ax, ay, az = _pair(x, y, z, i, j)
+                if ax + ay + az < spacing2:
+                    continue
+                if _pair_bound(x, y, z, i, j, lo, hi, measure) < best:
+                    continue
+                for k in range(j + 1, n):
+                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                    if v > best:
+                        best = v
+            row_max[i] = best
+    if n == 0:
+        return -1.0
+    return row_max.max()
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
+    """Count every valid triple with measure in [v_lo, v_hi] into per-row bins.
+
+    Bin ``b`` holds values in ``[v_lo + b w, v_lo + (b + 1) w)`` with
+    ``w = (v_hi - v_lo) / nbins``; ``v_hi`` itself falls in the last bin.
+
+    Returns
+    -------
+    hist : (n, nbins) uint32
+        ``hist[i, b]`` counts valid triples i < j < k in bin ``b``.
+    """
+    n = points.shape[0]
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    lo, hi = _suffix_boxes(x, y, z)
+    hist = np.zeros((n, nbins), dtype=np.uint32)
+    scale = nbins / (v_hi - v_lo)
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = _row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            for j in range(i + 1, n):
+                ax, ay, az = _pair(x, y, z, i, j)
+                if ax + ay + az < spacing2:
+                    continue
+                if _pair_bound(x, y, z, i, j, lo, hi, measure) < v_lo:
+                    continue
+                for k in range(j + 1, n):
+                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                    if v < v_lo or v > v_hi:
+                        continue
+                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                    hist[i, b] += 1
+    return hist
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets):
+    """Write every valid triple with ``v_lo + bin_lo w <= bin(v)`` and ``v <= v_hi``.
+
+    ``v_lo, v_hi, nbins`` are those given to :func:`histogram_pass`, so the bins agree
+    exactly and ``offsets`` (the prefix sum of each row's count over bins
+    ``bin_lo..nbins-1``) is an exact upper bound of what each row writes.
+
+    Returns
+    -------
+    triples : (offsets[-1], 3) int32
+        Point indices i < j < k; only the first ``counts[i]`` rows of each slice are set.
+    values : (offsets[-1],) float64
+        Their measure.
+    counts : (n,) int64
+        Rows written per first index.
+    """
+    n = points.shape[0]
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    lo, hi = _suffix_boxes(x, y, z)
+    total = offsets[n]
+    triples = np.empty((total, 3), dtype=np.int32)
+    values = np.empty(total, dtype=np.float64)
+    counts = np.zeros(n, dtype=np.int64)
+    scale = nbins / (v_hi - v_lo)
+    v_cut = v_lo + bin_lo / scale
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = _row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            w = offsets[i]
+            end = offsets[i + 1]
+            if w == end:
+                continue
+            for j in range(i + 1, n):
+                if w >= end:
+                    break
+                ax, ay, az = _pair(x, y, z, i, j)
+                if ax + ay + az < spacing2:
+                    continue
+                # v_cut may round a hair above the bin edge: test the bound with slack
+                if _pair_bound(x, y, z, i, j, lo, hi, measure) < v_cut * (1.0 - 1e-9) - 1e-300:
+                    continue
+                for k in range(j + 1, n):
+                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                    if v < v_lo or v > v_hi:
+                        continue
+                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                    if b < bin_lo:
+                        continue
+                    triples[w, 0] = i
+                    triples[w, 1] = j
+                    triples[w, 2] = k
+                    values[w] = v
+                    w += 1
+                    if w >= end:
+                        break
+            counts[i] = w - offsets[i]
+    return triples, values, counts
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def floor_pass(points):
+    """The enumeration floor: evaluate eq. (2) on every 3-subset once, nothing else.
+
+    Returns the largest value so the work cannot be optimised away.
+    """
+    n = points.shape[0]
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    best = np.zeros(n)
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = _row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            m = 0.0
+            for j in range(i + 1, n):
+                ax, ay, az = _pair(x, y, z, i, j)
+                for k in range(j + 1, n):
+                    dxik = x[i] - x[k]
+                    dyik = y[i] - y[k]
+                    dzik = z[i] - z[k]
+                    dxjk = x[j] - x[k]
+                    dyjk = y[j] - y[k]
+                    dzjk = z[j] - z[k]
+                    vx = ax + dxik * dxik + dxjk * dxjk
+                    vy = ay + dyik * dyik + dyjk * dyjk
+                    vz = az + dzik * dzik + dzjk * dzjk
+                    v = np.sqrt(vx * vx + vy * vy + vz * vz) * (1.0 / 9.0)
+                    m = max(m, v)
+            best[i] = m
+    return best.max()

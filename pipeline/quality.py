@@ -1,0 +1,211 @@
+"""Stage 3, quality: the VBQM of every part and the search window (eqs. 2-8), counted exactly.
+
+For every part: its largest measure (exact, :func:`pipeline.kernels.max_pass`), then
+
+* ``V_max`` (3) = the largest over all parts; ``Q = V / V_max`` (4);
+* ``Q_max`` (6) = the smallest part maximum / ``V_max``;
+* ``Q_min^i`` (8) = the smallest value such that part i has at most ``beta`` valid
+  grasps with ``Q_min^i <= Q <= Q_max``, found from exact per-row bin counts and then
+  the exact sorted values of the boundary bin; ``Q_min`` (7) = the largest of them.
+
+Only the top of the distribution is counted exactly (that is all the window needs);
+the whole distribution (the paper's Fig. 7) comes from a uniform random sample of
+triples and is marked ``exact = false`` in the histogram table.
+"""
+from dataclasses import dataclass, field
+from math import comb
+
+import numpy as np
+
+from . import kernels
+from .errors import InputError
+
+BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
+
+
+@dataclass
+class PartWindow:
+    """One part's points (sorted along the longest extent) and what the passes found."""
+
+    name: str
+    points: np.ndarray          # (n, 3) float64, band centroids in sorted order
+    order: np.ndarray           # (n,) int64, sorted position -> band row
+    v_max: float = -1.0
+    v_lo: float = 0.0           # lower edge of the counted range
+    hist: np.ndarray = None     # (n, nbins) uint32 exact counts on [v_lo, v_hi]
+    bin_lo: int = 0
+    v_min_part: float = 0.0     # the part's own threshold (Q_min^i * V_max)
+    triples: np.ndarray = None  # (c, 3) int32 sorted positions
+    values: np.ndarray = None   # (c,) float64
+    sample: np.ndarray = field(default=None, repr=False)
+
+
+def _params(cfg):
+    c = cfg["candidates"]
+    return (float(c["min_clamp_spacing"]), float(c["min_height_ratio"]),
+            kernels.MEASURES[cfg["quality"]["measure"]])
+
+
+def sample_values(points, cfg, size, rng):
+    """Measures of ``size`` uniform random valid triples (numpy, for the estimates)."""
+    n = len(points)
+    spacing, height, measure = _params(cfg)
+    idx = rng.integers(0, n, size=(size, 3))
+    p = points[idx]
+    d = np.stack([p[:, 0] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=1) ** 2
+    a, b, c = d.sum(axis=2).T
+    a16 = 2 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
+    lmax = np.maximum(a, np.maximum(b, c))
+    ok = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
+    ok &= (np.minimum(a, np.minimum(b, c)) >= spacing * spacing)
+    ok &= a16 >= 4 * height * height * lmax * lmax
+    var = d.sum(axis=1) / 9.0
+    v = var.sum(axis=1) if measure == 1 else np.linalg.norm(var, axis=1)
+    return v[ok], ok.mean()
+
+
+def check_memory(windows, cfg):
+    """Refuse, before any enumeration, a beta whose candidates cannot fit in memory."""
+    beta = cfg["quality"]["beta"]
+    est = sum(min(beta, comb(len(w.points), 3)) for w in windows)
+    need = est * BYTES_PER_CANDIDATE / 2**30
+    limit = cfg["candidates"]["max_memory_gib"]
+    if need > limit:
+        raise InputError(
+            f"config quality.beta = {beta}: up to {est:,} candidates over {len(windows)} parts "
+            f"need about {need:.1f} GiB, more than candidates.max_memory_gib = {limit} GiB; "
+            "lower beta or raise the limit"
+        )
+    return est, need
+
+
+def prepare(bands):
+    """Sort each band along its longest extent (tightens the kernels' pruning bounds)."""
+    windows = []
+    for name, b in bands.items():
+        pts = np.column_stack([b["x"], b["y"], b["z"]]).astype(np.float64)
+        axis = int(np.argmax(np.ptp(pts, axis=0)))
+        order = np.argsort(pts[:, axis], kind="stable")
+        windows.append(PartWindow(name, np.ascontiguousarray(pts[order]), order))
+    return windows
+
+
+def part_maxima(windows, cfg, rng):
+    """Exact largest measure of every part (branch and bound seeded by a sample)."""
+    spacing, height, measure = _params(cfg)
+    for w in windows:
+        w.sample, _ = sample_values(w.points, cfg, int(cfg["quality"]["sample_size"]), rng)
+        seed = float(w.sample.max()) if len(w.sample) else -1.0
+        w.v_max = float(kernels.max_pass(w.points, spacing, height, measure, seed))
+        if w.v_max <= 0:
+            raise InputError(
+                f"part {w.name}: no valid 3-clamp grasp (all triples closer than "
+                f"min_clamp_spacing = {spacing} or collinear)"
+            )
+
+
+def count_window(w, cfg, v_hi, progress=None):
+    """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps."""
+    spacing, height, measure = _params(cfg)
+    beta = cfg["quality"]["beta"]
+    nbins = cfg["quality"]["histogram_bins"]
+    n = len(w.points)
+    total = comb(n, 3)
+    below = np.sort(w.sample[w.sample <= v_hi])[::-1]
+    factor = 4.0
+    while True:
+        # sampled quantile expected to hold ``factor * beta`` grasps, 0 when that is everything
+        rank = int(factor * beta / total * len(w.sample)) if total else 0
+        v_lo = float(below[rank]) if rank < len(below) else 0.0
+        v_lo = min(v_lo, v_hi * 0.999999)
+        hist = kernels.histogram_pass(w.points, spacing, height, measure, v_lo, v_hi, nbins)
+        counted = int(hist.sum(dtype=np.int64))
+        if counted > beta or v_lo == 0.0:
+            break
+        factor *= 8.0
+    w.v_lo, w.hist = v_lo, hist
+    from_top = np.cumsum(hist.sum(axis=0, dtype=np.int64)[::-1])[::-1]
+    over = np.flatnonzero(from_top > beta)
+    w.bin_lo = int(over[-1]) if len(over) else 0
+
+
+def fill(w, cfg, v_hi):
+    """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi``; set its threshold."""
+    spacing, height, measure = _params(cfg)
+    beta = cfg["quality"]["beta"]
+    nbins = cfg["quality"]["histogram_bins"]
+    cap = w.hist[:, w.bin_lo:].sum(axis=1, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(cap)]).astype(np.int64)
+    triples, values, counts = kernels.fill_pass(
+        w.points, spacing, height, measure, w.v_lo, v_hi, nbins, w.bin_lo, offsets)
+    if not np.array_equal(counts, cap):
+        raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
+    w.triples, w.values = triples, values
+    if len(values) > beta:
+        top = np.partition(values, len(values) - beta)[len(values) - beta:]
+        thr = float(top.min())
+        if (values >= thr).sum() > beta:       # ties at the threshold: step above them
+            thr = float(np.min(values[values > thr])) if (values > thr).any() else np.inf
+        w.v_min_part = thr
+    else:
+        w.v_min_part = float(values.min()) if len(values) else v_hi
+
+
+def histogram_table(windows, cfg, v_max, sample_bins=100):
+    """Rows of the quality histogram: exact counts on the counted range, sampled elsewhere."""
+    nbins = cfg["quality"]["histogram_bins"]
+    rows = {"part": [], "exact": [], "q_lo": [], "q_hi": [], "count": []}
+    for w in windows:
+        counts = w.hist.sum(axis=0, dtype=np.int64)
+        edges = np.linspace(w.v_lo, w.v_hi_used, nbins + 1) / v_max
+        keep = counts > 0
+        n = int(keep.sum())
+        rows["part"] += [w.name] * n
+        rows["exact"] += [True] * n
+        rows["q_lo"] += edges[:-1][keep].tolist()
+        rows["q_hi"] += edges[1:][keep].tolist()
+        rows["count"] += counts[keep].tolist()
+        total = comb(len(w.points), 3) * w.valid_fraction
+        h, e = np.histogram(w.sample / v_max, bins=sample_bins, range=(0.0, 1.0))
+        scale = total / max(len(w.sample), 1)
+        rows["part"] += [w.name] * sample_bins
+        rows["exact"] += [False] * sample_bins
+        rows["q_lo"] += e[:-1].tolist()
+        rows["q_hi"] += e[1:].tolist()
+        rows["count"] += np.round(h * scale).astype(np.int64).tolist()
+    return rows
+
+
+def window(bands, cfg, rng, log=print):
+    """Run the passes; return the windows and the summary (V_max, Q_max, Q_min)."""
+    windows = prepare(bands)
+    check_memory(windows, cfg)
+    part_maxima(windows, cfg, rng)
+    v_max = max(w.v_max for w in windows)
+    v_hi = min(w.v_max for w in windows)
+    for w in windows:
+        log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
+        count_window(w, cfg, v_hi)
+        fill(w, cfg, v_hi)
+        w.v_hi_used = v_hi
+        _, w.valid_fraction = sample_values(w.points, cfg, 100000, rng)
+    v_min = max(w.v_min_part for w in windows)
+    summary = {"v_max": v_max, "q_max": v_hi / v_max, "q_min": v_min / v_max, "v_hi": v_hi, "v_min": v_min}
+    return windows, summary
+
+
+def window_table(windows, summary):
+    """One row per part: its maximum, own threshold, and candidate count in the window."""
+    v_max = summary["v_max"]
+    return {
+        "part": [w.name for w in windows],
+        "boundary_triangles": [len(w.points) for w in windows],
+        "v_max_part": [w.v_max for w in windows],
+        "q_max_part": [w.v_max / v_max for w in windows],
+        "q_min_part": [w.v_min_part / v_max for w in windows],
+        "q_min": [summary["q_min"]] * len(windows),
+        "q_max": [summary["q_max"]] * len(windows),
+        "v_max": [v_max] * len(windows),
+        "candidates": [int(((w.values >= summary["v_min"]) & (w.values <= summary["v_hi"])).sum())
+                       for w in windows],
+    }

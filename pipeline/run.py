@@ -1,0 +1,171 @@
+"""The whole pipeline on one parts folder, stage by stage, into one run folder.
+
+``run(parts_dir, out, cfg)`` writes::
+
+    out/parts.parquet                        one row per part
+    out/boundary/part=<name>/data.parquet    boundary band triangles
+    out/quality/histogram.parquet            VBQM histogram (exact on the window region)
+    out/quality/window.parquet               V_max, Q_max, Q_min, per-part figures
+    out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
+    out/features/part=<name>/data.parquet    every admissible view of every candidate
+    out/matches.parquet                      per candidate and other part: its best match
+    out/cover.parquet                        per candidate: the parts it serves, worst q
+    out/design.json, out/design.parquet      the verified end-effector design
+    out/run.json                             per-stage seconds, counts, peak RSS
+    out/manifest.json                        completed stages and their input keys
+
+A stage already recorded in the manifest with the same input key is read back, not
+recomputed, so a killed run picks up where it stopped.
+"""
+import hashlib
+import json
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from . import boundary, candidates, config, cover, design, matches, parts, quality, sql, store
+from .errors import InputError
+
+
+def _key(*items):
+    return hashlib.sha256(json.dumps(items, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def peak_rss_gib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def run(parts_dir, out, cfg, log=print):
+    """Run every stage; return the run summary (also written to ``out/run.json``)."""
+    out = Path(out)
+    t_all = time.perf_counter()
+    seconds = {}
+    files = parts.discover(parts_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = store.Manifest(out)
+
+    t = time.perf_counter()
+    loaded = [parts.load(f, cfg["mesh"]["units"]) for f in files]
+    names = [p.name for p in loaded]
+    store.write_table(parts.table(loaded), out / "parts.parquet")
+    seconds["parts"] = time.perf_counter() - t
+    log(f"parts: {len(loaded)} parts from {parts_dir}")
+
+    t = time.perf_counter()
+    bands = {p.name: boundary.band(p, cfg["boundary"]["layers"]) for p in loaded}
+    k_boundary = _key([p.sha256 for p in loaded], names, cfg["mesh"], cfg["boundary"])
+    if not manifest.done("boundary", k_boundary):
+        store.write_partitioned({n: pa.table(b) for n, b in bands.items()}, out / "boundary")
+        manifest.record("boundary", k_boundary)
+    seconds["boundary"] = time.perf_counter() - t
+    for n, b in bands.items():
+        log(f"boundary: part {n}: {len(b['face'])} band triangles")
+
+    k_cand = _key(k_boundary, cfg["quality"], cfg["candidates"], cfg["matches"]["distance_tolerance"])
+    if manifest.done("candidates", k_cand):
+        log("quality, candidates: complete in the run folder, read back")
+        seconds["quality"] = seconds["candidates"] = 0.0
+        summary = manifest.data["stages"]["candidates"]["summary"]
+    else:
+        t = time.perf_counter()
+        windows, summary = quality.window(bands, cfg, np.random.default_rng(cfg["quality"]["seed"]), log=log)
+        store.write_table(quality.histogram_table(windows, cfg, summary["v_max"]), out / "quality" / "histogram.parquet")
+        store.write_table(quality.window_table(windows, summary), out / "quality" / "window.parquet")
+        seconds["quality"] = time.perf_counter() - t
+        log(f"quality: window Q_min = {summary['q_min']:.4f}, Q_max = {summary['q_max']:.4f}")
+        t = time.perf_counter()
+        cand_tables, view_tables = {}, {}
+        for w in windows:
+            cand_tables[w.name], view_tables[w.name] = candidates.build(w, bands[w.name], summary, cfg)
+            w.triples = w.values = w.hist = None
+            log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
+        del windows
+        store.write_partitioned(cand_tables, out / "candidates")
+        store.write_partitioned(view_tables, out / "features")
+        del cand_tables, view_tables
+        manifest.forget_from(["matches"])
+        manifest.record("candidates", k_cand, summary=summary)
+        seconds["candidates"] = time.perf_counter() - t
+
+    con = sql.connect()
+    sql.view_parquet(con, "candidates", store.glob(out / "candidates"))
+    counts = dict(con.execute("select part, count(*) from candidates group by part").fetchall())
+    k_match = _key(k_cand, cfg["matches"])
+    t = time.perf_counter()
+    if manifest.done("matches", k_match):
+        log("matches: complete in the run folder, read back")
+        sql.view_parquet(con, "matches", str(out / "matches.parquet"))
+    else:
+        rounds = matches.join(con, store.glob(out / "features"), cfg, log=log)
+        store.write_table(con.table("matches").arrow(), out / "matches.parquet")
+        manifest.record("matches", k_match, rounds=len(rounds))
+    seconds["matches"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    store.write_table(con.sql(sql.text("cover")).arrow(), out / "cover.parquet")
+    chosen = cover.choose(con, names)
+    seconds["cover"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
+    cand_rows, match_rows = {}, {}
+    for g in chosen["grasps"]:
+        for r in con.execute(
+                "select match_part, match_candidate, match_view, match_q from matches "
+                "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
+            match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
+            needed.add((r[0], r[1]))
+    for part, cand in needed:
+        row = con.execute("select face_0, face_1, face_2, q from candidates where part = $1 and candidate = $2",
+                          [part, cand]).fetchone()
+        cand_rows[(part, cand)] = row
+    doc = design.build(chosen, cand_rows, match_rows, {p.name: p for p in loaded}, cfg)
+    checked = design.verify(doc, {p.name: p.path for p in loaded}, cfg)
+    store.write_text(json.dumps(doc, indent=1), out / "design.json")
+    store.write_table(design_table(doc), out / "design.parquet")
+    seconds["design"] = time.perf_counter() - t
+    seconds["total"] = time.perf_counter() - t_all
+
+    result = {
+        "parts": names,
+        "common": chosen["common"],
+        "grasps": len(doc["grasps"]),
+        "grasps_common_to_all": chosen["n_common"],
+        "uncovered": chosen["uncovered"],
+        "verified_placements": checked,
+        "window": {"q_min": summary["q_min"], "q_max": summary["q_max"], "v_max": summary["v_max"]},
+        "candidates": counts,
+        "boundary_triangles": {n: len(b["face"]) for n, b in bands.items()},
+        "seconds": seconds,
+        "peak_rss_gib": peak_rss_gib(),
+        "config_digest": config.digest(cfg),
+    }
+    store.write_text(json.dumps(result, indent=2), out / "run.json")
+    return result
+
+
+def design_table(doc):
+    """The design as rows: one per grasp, part and clamp."""
+    rows = {k: [] for k in ("grasp", "part", "clamp", "face", "q", "x", "y", "z",
+                            "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg")}
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            for k in range(3):
+                rows["grasp"].append(gi)
+                rows["part"].append(name)
+                rows["clamp"].append(k)
+                rows["face"].append(pl["faces"][k])
+                rows["q"].append(g["quality"][name])
+                for a, v in zip("xyz", pl["points"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("gx", "gy", "gz"), g["contacts"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("ax", "ay", "az"), g["axes"][k]):
+                    rows[a].append(v)
+                rows["distance_error"].append(pl["distance_error"][k])
+                rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
+    return pa.table(rows)

@@ -1,0 +1,37 @@
+"""Run the SQL files in ``sql/`` with DuckDB: inputs are registered as views by the
+Python layer, values are bound as parameters, never formatted into the SQL text."""
+from pathlib import Path
+
+import duckdb
+
+SQL_DIR = Path(__file__).resolve().parent.parent / "sql"
+
+
+def text(name):
+    """The text of ``sql/<name>.sql``."""
+    return (SQL_DIR / f"{name}.sql").read_text()
+
+
+def connect(threads=None):
+    con = duckdb.connect()
+    if threads:
+        con.execute(f"set threads = {int(threads)}")
+    con.execute("set preserve_insertion_order = false")
+    return con
+
+
+def view_parquet(con, name, path_glob):
+    """Register a Parquet file or glob as view ``name`` (the path is bound, not formatted)."""
+    rel = con.read_parquet(path_glob, hive_partitioning=False)
+    rel.create_view(name, replace=True)
+    return rel
+
+
+def run(con, name, params=None):
+    """Execute ``sql/<name>.sql`` and return the DuckDB relation of its result."""
+    return con.sql(text(name), params=params or {})
+
+
+def materialise(con, table, name, params=None):
+    """``create or replace temp table <table>`` from ``sql/<name>.sql``."""
+    con.execute(f'create or replace temp table "{table}" as ' + text(name), params or {})

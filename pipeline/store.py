@@ -1,0 +1,118 @@
+"""Run-folder storage: atomic Parquet writes, per-part (hive) partitions, a stage manifest.
+
+A stage's files are written to temporary names and renamed into place, then the stage is
+recorded in ``manifest.json`` (also replaced atomically) with the key of its inputs.
+A stage whose recorded key matches is complete; anything else is recomputed, so a run
+killed half-way picks up at the first incomplete stage and never reads a partial file.
+"""
+import json
+import os
+import shutil
+import tempfile
+import urllib.parse
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+
+def part_dir(name):
+    """The hive partition folder name of a part (any characters, confined to one folder)."""
+    return "part=" + urllib.parse.quote(name, safe="")
+
+
+def _tmp_path(path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_table(table, path):
+    """Write a pyarrow Table (or dict of columns) to Parquet at ``path`` atomically."""
+    if not isinstance(table, pa.Table):
+        table = pa.table(table)
+    tmp = _tmp_path(path)
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return Path(path)
+
+
+def write_text(text, path):
+    """Write a text file atomically."""
+    tmp = _tmp_path(path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return Path(path)
+
+
+def write_partitioned(tables, folder):
+    """Write one Parquet file per part: ``folder/part=<name>/data.parquet``.
+
+    Parameters
+    ----------
+    tables : dict of str -> pyarrow.Table
+        Per-part tables; each should carry its own ``part`` column.
+    folder : Path
+        Stage folder; replaced as a whole, so no stale part survives.
+    """
+    folder = Path(folder)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix="." + folder.name + "."))
+    try:
+        for name, table in tables.items():
+            sub = tmp / part_dir(name)
+            sub.mkdir()
+            pq.write_table(table, sub / "data.parquet", compression="zstd")
+        if folder.exists():
+            old = folder.with_name("." + folder.name + ".old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(folder, old)
+            os.replace(tmp, folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, folder)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def glob(folder):
+    """The Parquet glob of a stage folder, partitioned or not."""
+    folder = Path(folder)
+    if folder.is_dir():
+        return str(folder / "*" / "*.parquet")
+    return str(folder)
+
+
+class Manifest:
+    """Which stages of a run folder are complete, and for which input key."""
+
+    def __init__(self, out):
+        self.path = Path(out) / "manifest.json"
+        self.data = {"stages": {}}
+        if self.path.exists():
+            try:
+                self.data = json.loads(self.path.read_text())
+            except json.JSONDecodeError:
+                self.data = {"stages": {}}
+
+    def done(self, stage, key):
+        return self.data["stages"].get(stage, {}).get("key") == key
+
+    def record(self, stage, key, **info):
+        self.data["stages"][stage] = {"key": key, **info}
+        write_text(json.dumps(self.data, indent=2, sort_keys=True), self.path)
+
+    def forget_from(self, stages):
+        for s in stages:
+            self.data["stages"].pop(s, None)
+        write_text(json.dumps(self.data, indent=2, sort_keys=True), self.path)
