@@ -18,9 +18,10 @@ FEATURE_COLUMNS = ["side_0", "side_1", "side_2", "polar_0", "azimuth_0",
                    "polar_1", "azimuth_1", "polar_2", "azimuth_2"]
 
 
-def bin_width(tol):
-    """Log-width of a side bin: the width of one candidate's match range."""
-    return math.log((1.0 + tol) / (1.0 - tol))
+def bin_width(cfg):
+    """Log-width of a side bin: a candidate's match range split in ``matches.cells_per_range``."""
+    tol = cfg["matches"]["distance_tolerance"]
+    return math.log((1.0 + tol) / (1.0 - tol)) / cfg["matches"]["cells_per_range"]
 
 
 def _feature_columns(sides, angles, h):
@@ -57,7 +58,7 @@ def build(w, band, summary, cfg):
     face = np.asarray(band["face"], dtype=np.int64)
     order, sides, angles = features.canonical(pts, nrm, face, triples)
     tol = cfg["matches"]["distance_tolerance"]
-    h = bin_width(tol)
+    h = bin_width(cfg)
     q = values / summary["v_max"]
     n = len(values)
     cand = {"part": pa.array([w.name] * n, pa.string()), "candidate": np.arange(n, dtype=np.int64)}

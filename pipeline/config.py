@@ -26,7 +26,7 @@ DEFAULTS = {
         "min_height_ratio": 0.05,
         "max_memory_gib": 6.0,
     },
-    "matches": {"distance_tolerance": 0.05, "friction": 0.7},
+    "matches": {"distance_tolerance": 0.05, "friction": 0.7, "cells_per_range": 1},
     "verify": {"surface_tolerance": 1e-6},
 }
 
@@ -119,9 +119,10 @@ def validate(cfg):
     number("candidates", "max_memory_gib", 0, lo_open=True)
     number("matches", "distance_tolerance", 0, lo_open=True, hi=0.5)
     number("matches", "friction", 0, lo_open=True)
+    number("matches", "cells_per_range", 1, hi=16)
     number("verify", "surface_tolerance", 0, lo_open=True)
-    for key in ("layers", "beta", "histogram_bins", "sample_size", "seed"):
-        section = "boundary" if key == "layers" else "quality"
+    for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
+                         ("quality", "sample_size"), ("quality", "seed"), ("matches", "cells_per_range")):
         cfg[section][key] = int(cfg[section][key])
 
 

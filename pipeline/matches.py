@@ -30,7 +30,7 @@ def join(con, features_glob, cfg, log=print):
     """
     tol = float(cfg["matches"]["distance_tolerance"])
     cos_cone = math.cos(math.atan(float(cfg["matches"]["friction"])))
-    h = bin_width(tol)
+    h = bin_width(cfg)
     sql.view_parquet(con, "features", features_glob)
     con.execute("create or replace temp table ref as select * from features where view = 0")
     sql.materialise(con, "members", "match_members")

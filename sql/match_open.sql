@@ -1,7 +1,7 @@
 -- matches, step 4 (after a round): the probes still open. A probe closes when its cell
 -- gave a match (the first in rank order is that cell's best), when its cell has no
 -- member past rank $hi, or when the next member's q cannot beat the best match already
--- found for the same reference grasp and part (output-sensitive: near-identical
+-- found for the same reference grasp and part (ties in q stay open; output-sensitive: near-identical
 -- neighbours are never tested once a better match is known).
 -- input views: probe, hits (this round), found (all rounds), members; parameter: $hi
 with best as (
@@ -24,4 +24,4 @@ join members as m
    and m.rank = $hi + 1
 left join best as b
     on b.part = o.part and b.candidate = o.candidate and b.match_part = o.match_part
-where b.best_q is null or m.q > b.best_q
+where b.best_q is null or m.q >= b.best_q

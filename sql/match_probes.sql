@@ -1,6 +1,7 @@
 -- matches, step 2: for every reference grasp (view 0 of a candidate) the cells of the
 -- other parts that its hyper-rectangle reaches: a range join on the binned sides,
--- written as the (at most 2 per side) bins of each range, so the join is on equal keys.
+-- written as the bins each range covers (cells_per_range + 1 at most per side), so the
+-- join is on equal keys.
 -- input views: features, members; parameters: $tol, $h
 with ref as (
     select part, candidate, side_0, side_1, side_2

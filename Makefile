@@ -1,0 +1,36 @@
+# smcog: `make run` designs a common gripper (default: the built-in example family);
+# `make test` runs the test suite. Both set up the virtual environment on first use.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+EXAMPLE := examples/plates
+PARTS  ?= $(EXAMPLE)
+CONFIG ?= configs/default.toml
+OUT    ?= runs/$(notdir $(abspath $(PARTS)))
+ARGS   ?=
+
+.PHONY: run test bench venv example clean
+
+venv: $(VENV)/.installed
+
+$(VENV)/.installed: requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -r requirements.txt
+	touch $@
+
+example: venv
+	@test -d $(EXAMPLE) || $(PY) -m pipeline example $(EXAMPLE)
+
+run: venv
+	@if [ "$(PARTS)" = "$(EXAMPLE)" ]; then $(MAKE) --no-print-directory example; fi
+	$(PY) -m pipeline run "$(PARTS)" --config "$(CONFIG)" --out "$(OUT)" $(ARGS)
+
+test: venv
+	$(PY) -m pytest -q tests
+
+bench: venv
+	$(PY) bench/bench_doors4.py
+
+clean:
+	rm -rf runs examples .cache

@@ -1,0 +1,71 @@
+"""The project's own example family: gently bent sheet plates with different outlines
+that share three corner regions, so a common 3-clamp grasp is planted by construction.
+
+Every plate is cut from one grid (``pitch`` mm cells, two triangles each) bent by one
+function, so the triangles of the shared corners are identical in every plate; the
+outlines differ elsewhere (a hole, a notch, a missing fourth corner).
+"""
+from pathlib import Path
+
+import numpy as np
+
+WIDTH, HEIGHT, PITCH = 400.0, 300.0, 10.0
+CORNER = 70.0  # side of the shared corner squares
+
+
+def _shared(x, y):
+    c = CORNER
+    return ((x < c) & (y < c)) | ((x > WIDTH - c) & (y < c)) | ((x < c) & (y > HEIGHT - c))
+
+
+SHAPES = {
+    # full plate with a round hole
+    "plate_hole": lambda x, y: (x - 200) ** 2 + (y - 150) ** 2 > 60 ** 2,
+    # triangle-like: the fourth corner cut off along the diagonal, plus a slot
+    "plate_diagonal": lambda x, y: (x / WIDTH + y / HEIGHT < 1.25) & ~((abs(y - 120) < 15) & (x > 120) & (x < 260)),
+    # a frame: a rectangular window in the middle and a notch in the top edge
+    "plate_frame": lambda x, y: ~((x > 110) & (x < 300) & (y > 100) & (y < 210))
+                               & ~((y > 250) & (x > 180) & (x < 260)),
+}
+
+
+def bend(x, y):
+    """The common shape of the sheet: a gentle cylindrical bend (mm)."""
+    return 4e-4 * (x - WIDTH / 2) ** 2 + 1e-4 * (y - HEIGHT / 2) ** 2
+
+
+def plate(inside, pitch=PITCH):
+    """Mesh of the grid cells whose centre is inside the outline (or a shared corner).
+
+    Returns
+    -------
+    vertices : (v, 3) float64
+    faces : (f, 3) int64
+    """
+    nx, ny = int(WIDTH / pitch), int(HEIGHT / pitch)
+    ci, cj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    cx, cy = (ci + 0.5) * pitch, (cj + 0.5) * pitch
+    keep = inside(cx, cy) | _shared(cx, cy)
+    i, j = ci[keep], cj[keep]
+    vid = lambda a, b: a * (ny + 1) + b
+    v00, v10, v01, v11 = vid(i, j), vid(i + 1, j), vid(i, j + 1), vid(i + 1, j + 1)
+    faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
+    gx, gy = np.meshgrid(np.arange(nx + 1) * pitch, np.arange(ny + 1) * pitch, indexing="ij")
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), bend(gx.ravel(), gy.ravel())])
+    used, faces = np.unique(faces, return_inverse=True)
+    return vertices[used], faces.reshape(-1, 3)
+
+
+def write_family(folder, names=None):
+    """Write the example plates as STL files; return their paths."""
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in names or SHAPES:
+        v, f = plate(SHAPES[name])
+        path = folder / f"{name}.stl"
+        trimesh.Trimesh(v, f, process=False).export(path)
+        paths.append(path)
+    return paths
