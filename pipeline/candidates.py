@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pyarrow as pa
 
-from . import features
+from . import features, quality
 
 FEATURE_COLUMNS = ["side_0", "side_1", "side_2", "polar_0", "azimuth_0",
                    "polar_1", "azimuth_1", "polar_2", "azimuth_2"]
@@ -48,7 +48,7 @@ def build(w, band, summary, cfg):
     -------
     candidates, views : pyarrow.Table
     """
-    keep = (w.values >= summary["v_min"]) & (w.values <= summary["v_hi"])
+    keep = quality.in_window(w.values, summary)
     values = w.values[keep]
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]

@@ -21,6 +21,13 @@ from . import kernels
 from .errors import InputError
 
 BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
+TIE = 1e-10                # values within this fraction of Q_max are equal (float noise of
+                           # a rigid motion is ~1e-13; regular meshes have exact ties)
+
+
+def tie_key(values, v_hi):
+    """Integer key of each value: equal keys are ties for the window and its threshold."""
+    return np.round(np.asarray(values) / (v_hi * TIE)).astype(np.int64)
 
 
 @dataclass
@@ -141,14 +148,16 @@ def fill(w, cfg, v_hi):
     if not np.array_equal(counts, cap):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
     w.triples, w.values = triples, values
+    keys = tie_key(values, v_hi / (1 + TIE))
     if len(values) > beta:
-        top = np.partition(values, len(values) - beta)[len(values) - beta:]
-        thr = float(top.min())
-        if (values >= thr).sum() > beta:       # ties at the threshold: step above them
-            thr = float(np.min(values[values > thr])) if (values > thr).any() else np.inf
-        w.v_min_part = thr
+        thr = int(np.partition(keys, len(keys) - beta)[len(keys) - beta])
+        if (keys >= thr).sum() > beta:       # ties at the threshold: step above them
+            thr = int(np.min(keys[keys > thr])) if (keys > thr).any() else int(keys.max()) + 1
+        w.v_min_part = float(values[keys >= thr].min()) if (keys >= thr).any() else np.inf
+        w.key_min_part = thr
     else:
         w.v_min_part = float(values.min()) if len(values) else v_hi
+        w.key_min_part = int(keys.min()) if len(keys) else 0
 
 
 def histogram_table(windows, cfg, v_max, sample_bins=100):
@@ -182,16 +191,25 @@ def window(bands, cfg, rng, log=print):
     check_memory(windows, cfg)
     part_maxima(windows, cfg, rng)
     v_max = max(w.v_max for w in windows)
-    v_hi = min(w.v_max for w in windows)
+    v_top = min(w.v_max for w in windows)
+    v_hi = v_top * (1 + TIE)      # a part maximum a hair below another's is the same grasp
     for w in windows:
         log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
         count_window(w, cfg, v_hi)
         fill(w, cfg, v_hi)
         w.v_hi_used = v_hi
         _, w.valid_fraction = sample_values(w.points, cfg, 100000, rng)
+    key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
-    summary = {"v_max": v_max, "q_max": v_hi / v_max, "q_min": v_min / v_max, "v_hi": v_hi, "v_min": v_min}
+    summary = {"v_max": v_max, "q_max": v_top / v_max, "q_min": v_min / v_max, "v_hi": v_hi,
+               "v_top": v_top, "v_min": v_min, "key_min": key_min}
     return windows, summary
+
+
+def in_window(values, summary):
+    """Mask of the values inside the window [Q_min, Q_max] (tie keys, see :data:`TIE`)."""
+    keys = tie_key(values, summary["v_top"])
+    return (keys >= summary["key_min"]) & (keys <= tie_key(summary["v_top"], summary["v_top"]))
 
 
 def window_table(windows, summary):
@@ -206,6 +224,5 @@ def window_table(windows, summary):
         "q_min": [summary["q_min"]] * len(windows),
         "q_max": [summary["q_max"]] * len(windows),
         "v_max": [v_max] * len(windows),
-        "candidates": [int(((w.values >= summary["v_min"]) & (w.values <= summary["v_hi"])).sum())
-                       for w in windows],
+        "candidates": [int(in_window(w.values, summary).sum()) for w in windows],
     }

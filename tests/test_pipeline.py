@@ -1,0 +1,128 @@
+"""The whole pipeline on real meshes: planted grasp, invariance, the paper's doors, bad input."""
+import json
+import shutil
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import trimesh
+
+from pipeline import cli, config, examples, run
+
+FAST = ["quality.beta=20000"]
+
+
+def _run(parts, out, overrides=FAST, path="configs/default.toml"):
+    cfg = config.load(run.Path(__file__).resolve().parent.parent / path, overrides)
+    return run.run(parts, out, cfg, log=lambda m: None)
+
+
+def test_planted_common_grasp(example_family, tmp_path):
+    result = _run(example_family, tmp_path / "r")
+    assert result["common"] and result["grasps"] == 1
+    doc = json.loads((tmp_path / "r" / "design.json").read_text())
+    g = doc["grasps"][0]
+    assert sorted(g["parts"]) == sorted(examples.SHAPES)
+    c = examples.CORNER
+    for name, pl in g["placements"].items():
+        pts = np.array(pl["points"])
+        # every clamp sits in one of the three shared corners, one clamp per corner
+        corner = [(x < c and y < c, x > examples.WIDTH - c and y < c, x < c and y > examples.HEIGHT - c)
+                  for x, y, _ in pts]
+        assert all(any(k) for k in corner), name
+        assert sorted(np.argmax(k) for k in corner) == [0, 1, 2], name
+        assert max(abs(e) for e in pl["distance_error"]) <= 0.05
+        assert max(pl["axis_angle_deg"]) <= 35.0
+        # the gripper contacts are where the transform puts the part's points
+        t = np.array(pl["transform"])
+        moved = pts @ t[:3, :3].T + t[:3, 3]
+        d_part = np.linalg.norm(moved[:, None] - moved[None], axis=2)
+        d_grip = np.linalg.norm(np.array(g["contacts"])[:, None] - np.array(g["contacts"])[None], axis=2)
+        assert np.allclose(d_part, d_grip, rtol=0.05, atol=1e-9)
+    assert result["verified_placements"] == 3
+
+
+def test_rigid_motion_and_shuffled_faces(example_family, tmp_path):
+    family = tmp_path / "family"
+    shutil.copytree(example_family, family)
+    src = trimesh.load(family / "plate_hole.stl", process=False)
+    rng = np.random.default_rng(5)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    v = src.vertices @ q.T + rng.uniform(-500, 500, 3)
+    f = src.faces[rng.permutation(len(src.faces))]
+    # OFF written with full float64 digits (STL and trimesh's PLY round to float32)
+    lines = ["OFF", f"{len(v)} {len(f)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
+    lines += [f"3 {a} {b} {c}" for a, b, c in f]
+    (family / "moved.off").write_text("\n".join(lines) + "\n")
+    base = _run(example_family, tmp_path / "base")
+    moved = _run(family, tmp_path / "moved")
+    assert moved["common"]
+    assert moved["candidates"]["moved"] == moved["candidates"]["plate_hole"]
+    import duckdb
+    con = duckdb.connect()
+    rows = con.execute(
+        "select part, round(side_0, 3), round(side_1, 3), round(side_2, 3), round(q, 9) "
+        "from read_parquet($1) where part in ('moved', 'plate_hole') order by all",
+        [str(tmp_path / "moved" / "candidates" / "*" / "*.parquet")]).fetchall()
+    a = [r[1:] for r in rows if r[0] == "plate_hole"]
+    b = [r[1:] for r in rows if r[0] == "moved"]
+    assert a == b
+    # the best common grasp is as good as without the moved copy
+    d_base = json.loads((tmp_path / "base" / "design.json").read_text())
+    d_moved = json.loads((tmp_path / "moved" / "design.json").read_text())
+    assert d_moved["grasps"][0]["worst_q"] == pytest.approx(d_base["grasps"][0]["worst_q"], rel=1e-9)
+
+
+def test_doors4_paper(shared, tmp_path):
+    result = _run(shared / "parts" / "doors4", tmp_path / "doors", overrides=[], path="configs/paper.toml")
+    assert result["common"], result
+    assert 2100 <= min(result["boundary_triangles"].values())
+    assert max(result["boundary_triangles"].values()) <= 2450
+    assert result["verified_placements"] == 4
+    doc = json.loads((tmp_path / "doors" / "design.json").read_text())
+    assert sorted(doc["grasps"][0]["parts"]) == ["door_1", "door_2", "door_3", "door_4"]
+
+
+def _cli(capsys, *args):
+    code = cli.main(["run", *map(str, args), "--quiet"])
+    return code, capsys.readouterr().err
+
+
+def test_bad_input(example_family, tmp_path, capsys):
+    # missing and empty folders, one part
+    code, err = _cli(capsys, tmp_path / "nope")
+    assert code == 2 and "nope" in err and "not found" in err
+    (tmp_path / "empty").mkdir()
+    code, err = _cli(capsys, tmp_path / "empty")
+    assert code == 2 and "no part meshes" in err
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(example_family / "plate_hole.stl", one)
+    code, err = _cli(capsys, one)
+    assert code == 2 and "plate_hole.stl" in err and "at least 2" in err
+    # a good run first; then bad input into the same run folder must not touch it
+    family = tmp_path / "family"
+    shutil.copytree(example_family, family)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    (family / "broken.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 1 2\n")
+    code, err = _cli(capsys, family, "--out", out)
+    assert code == 2 and "broken.stl" in err
+    (family / "broken.stl").unlink()
+    (family / "empty.ply").write_bytes(b"")
+    code, err = _cli(capsys, family, "--out", out)
+    assert code == 2 and "empty.ply" in err and "empty file" in err
+    (family / "empty.ply").unlink()
+    trimesh.creation.box(extents=(100, 100, 100)).export(family / "solid.stl")
+    code, err = _cli(capsys, family, "--out", out)
+    assert code == 2 and "solid.stl" in err and "closed" in err
+    (family / "solid.stl").unlink()
+    code, err = _cli(capsys, family, "--out", out, "--set", "quality.beta=1000000000")
+    assert code == 2 and "quality.beta" in err and "GiB" in err
+    code, err = _cli(capsys, family, "--out", out, "--set", "quality.measure=biggest")
+    assert code == 2 and "quality.measure" in err
+    after = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before

@@ -1,0 +1,54 @@
+"""The exact window (eqs. 6-8) against a numpy count over every triple."""
+from itertools import combinations
+
+import numpy as np
+import pytest
+
+from pipeline import config, quality
+
+
+def _all_values(points, spacing, height, measure):
+    idx = np.array(list(combinations(range(len(points)), 3)))
+    p = points[idx]
+    d = np.stack([p[:, 0] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=1) ** 2
+    a, b, c = d.sum(axis=2).T
+    a16 = 2 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
+    lmax = np.maximum(a, np.maximum(b, c))
+    ok = (np.minimum(a, np.minimum(b, c)) >= spacing ** 2) & (a16 >= 4 * height ** 2 * lmax ** 2)
+    var = d.sum(axis=1) / 9
+    v = var.sum(axis=1) if measure == "trace" else np.linalg.norm(var, axis=1)
+    return v[ok]
+
+
+@pytest.mark.parametrize("measure", ["paper", "trace"])
+def test_window_is_exact(measure):
+    rng = np.random.default_rng(3)
+    bands = {}
+    for name, n in (("a", 90), ("b", 110), ("c", 70)):
+        pts = rng.uniform(0, 500, size=(n, 3)) * [1, 0.8, 0.1]
+        bands[name] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    beta = 3000
+    cfg = config.load(None, [f"quality.measure={measure}", f"quality.beta={beta}",
+                             "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
+                             "quality.sample_size=20000"])
+    windows, summary = quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
+    values = {w.name: _all_values(w.points, 20, 0.05, measure) for w in windows}
+    v_max = max(v.max() for v in values.values())
+    v_hi = min(v.max() for v in values.values())
+    assert summary["v_max"] == pytest.approx(v_max, rel=1e-12)
+    assert summary["q_max"] == pytest.approx(v_hi / v_max, rel=1e-12)
+    thresholds = []
+    for w in windows:
+        v = np.sort(values[w.name][values[w.name] <= v_hi])[::-1]
+        # the smallest threshold with at most beta grasps in [threshold, v_hi]
+        thr = v[beta - 1] if len(v) > beta else v[-1]
+        while (v >= thr).sum() > beta:
+            thr = v[v > thr].min()
+        assert w.v_min_part == pytest.approx(thr, rel=1e-12)
+        assert (v >= w.v_min_part).sum() <= beta
+        thresholds.append(thr)
+    assert summary["q_min"] == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+    table = quality.window_table(windows, summary)
+    for name, count in zip(table["part"], table["candidates"]):
+        v = values[name]
+        assert count == ((v >= max(thresholds)) & (v <= v_hi)).sum()
