@@ -35,7 +35,7 @@ def describe(result, out):
             lines.append(f"  parts no grasp serves: {', '.join(result['uncovered'])}")
     elif result["common"]:
         lines.append(f"common grasp for all {len(result['parts'])} parts "
-                     f"({result['grasps_common_to_all']} distinct part-set winners; best shown)")
+                     f"({result['grasps_common_to_all']:,} candidate grasps serve all; the best is the design)")
     else:
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
     w = result["window"]

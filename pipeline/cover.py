@@ -75,7 +75,9 @@ def choose(con, all_parts):
     all_parts = sorted(all_parts)
     common = [s for s in sets if len(s["parts"]) == len(all_parts)]
     if common:
-        return {"common": True, "grasps": [common[0]], "uncovered": [], "n_common": len(common)}
+        n_common = con.execute("with served as (" + sql.text("cover") + ") "
+                               "select count(*) from served where n_parts = $1", [len(all_parts)]).fetchone()[0]
+        return {"common": True, "grasps": [common[0]], "uncovered": [], "n_common": n_common}
     chosen = minimum_cover(sets, all_parts)
     if chosen is None:
         served = {p for s in sets for p in s["parts"]}
