@@ -45,6 +45,8 @@ class PartWindow:
     triples: np.ndarray = None  # (c, 3) int32 sorted positions
     values: np.ndarray = None   # (c,) float64
     sample: np.ndarray = field(default=None, repr=False)
+    valid_fraction: float = 1.0  # share of random triples that are valid grasps
+    v_hi_used: float = 0.0       # upper edge of the counted range
 
 
 def _params(cfg):
@@ -101,7 +103,7 @@ def part_maxima(windows, cfg, rng):
     """Exact largest measure of every part (branch and bound seeded by a sample)."""
     spacing, height, measure = _params(cfg)
     for w in windows:
-        w.sample, _ = sample_values(w.points, cfg, int(cfg["quality"]["sample_size"]), rng)
+        w.sample, w.valid_fraction = sample_values(w.points, cfg, int(cfg["quality"]["sample_size"]), rng)
         seed = float(w.sample.max()) if len(w.sample) else -1.0
         w.v_max = float(kernels.max_pass(w.points, spacing, height, measure, seed))
         if w.v_max <= 0:
@@ -198,7 +200,6 @@ def window(bands, cfg, rng, log=print):
         count_window(w, cfg, v_hi)
         fill(w, cfg, v_hi)
         w.v_hi_used = v_hi
-        _, w.valid_fraction = sample_values(w.points, cfg, 100000, rng)
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
     summary = {"v_max": v_max, "q_max": v_top / v_max, "q_min": v_min / v_max, "v_hi": v_hi,
