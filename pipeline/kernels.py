@@ -24,6 +24,9 @@ import numpy as np
 from numba import njit, prange
 
 MEASURES = {"paper": 0, "trace": 1}
+BLOCK = 16      # third contacts are tested in blocks of consecutive (sorted) points
+SLACK = 1e-9    # bounds are compared with this relative slack, so float rounding of a
+                # bound can only keep a triple in the loop, never prune one
 
 
 @njit(cache=True, inline="always", fastmath=True)
@@ -82,14 +85,16 @@ def _axis_bound(xi, xj, lo, hi):
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _pair_bound(x, y, z, i, j, lo, hi, measure):
-    """Upper bound of the measure of (i, j, k) over every k > j (suffix box ``lo[j], hi[j]``).
+def _pair_bound(x, y, z, i, j, lo, hi, r, measure):
+    """Upper bound of the measure of (i, j, k) over every k in box ``lo[r], hi[r]``.
 
-    Points sorted along their longest extent make the suffix boxes shrink fast.
+    With the suffix boxes (``r = j``) it bounds every k > j; with the block boxes
+    (``r`` = a block of :data:`BLOCK` consecutive points) every k in that block.
+    Points sorted along their longest extent make both kinds of box small.
     """
-    bx = _axis_bound(x[i], x[j], lo[j, 0], hi[j, 0]) * (1.0 / 9.0)
-    by = _axis_bound(y[i], y[j], lo[j, 1], hi[j, 1]) * (1.0 / 9.0)
-    bz = _axis_bound(z[i], z[j], lo[j, 2], hi[j, 2]) * (1.0 / 9.0)
+    bx = _axis_bound(x[i], x[j], lo[r, 0], hi[r, 0]) * (1.0 / 9.0)
+    by = _axis_bound(y[i], y[j], lo[r, 1], hi[r, 1]) * (1.0 / 9.0)
+    bz = _axis_bound(z[i], z[j], lo[r, 2], hi[r, 2]) * (1.0 / 9.0)
     if measure == 1:
         return bx + by + bz
     return np.sqrt(bx * bx + by * by + bz * bz)
@@ -108,6 +113,24 @@ def _suffix_boxes(x, y, z):
         hi[j - 1, 0] = max(hi[j, 0], x[j])
         hi[j - 1, 1] = max(hi[j, 1], y[j])
         hi[j - 1, 2] = max(hi[j, 2], z[j])
+    return lo, hi
+
+
+@njit(cache=True)
+def _block_boxes(x, y, z):
+    """Row b: the bounding box of points b * BLOCK .. (b + 1) * BLOCK - 1."""
+    n = x.shape[0]
+    nb = (n + BLOCK - 1) // BLOCK
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for k in range(n):
+        b = k // BLOCK
+        lo[b, 0] = min(lo[b, 0], x[k])
+        lo[b, 1] = min(lo[b, 1], y[k])
+        lo[b, 2] = min(lo[b, 2], z[k])
+        hi[b, 0] = max(hi[b, 0], x[k])
+        hi[b, 1] = max(hi[b, 1], y[k])
+        hi[b, 2] = max(hi[b, 2], z[k])
     return lo, hi
 
 
@@ -149,6 +172,8 @@ def max_pass(points, spacing, height_ratio, measure, seed):
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = _suffix_boxes(x, y, z)
+    blo, bhi = _block_boxes(x, y, z)
+    nb = blo.shape[0]
     row_max = np.full(n, -1.0)
     spacing2 = spacing * spacing
     height2 = height_ratio * height_ratio
@@ -162,12 +187,15 @@ def max_pass(points, spacing, height_ratio, measure, seed):
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
-                if _pair_bound(x, y, z, i, j, lo, hi, measure) < best:
+                if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < best * (1.0 - SLACK):
                     continue
-                for k in range(j + 1, n):
-                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                    if v > best:
-                        best = v
+                for kb in range((j + 1) // BLOCK, nb):
+                    if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < best * (1.0 - SLACK):
+                        continue
+                    for k in range(max(j + 1, kb * BLOCK), min(n, kb * BLOCK + BLOCK)):
+                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                        if v > best:
+                            best = v
             row_max[i] = best
     if n == 0:
         return -1.0
@@ -191,8 +219,11 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = _suffix_boxes(x, y, z)
+    blo, bhi = _block_boxes(x, y, z)
+    nb = blo.shape[0]
     hist = np.zeros((n, nbins), dtype=np.uint32)
     scale = nbins / (v_hi - v_lo)
+    cut = v_lo * (1.0 - SLACK)
     spacing2 = spacing * spacing
     height2 = height_ratio * height_ratio
     for t in prange((n + 1) // 2):
@@ -204,14 +235,17 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
-                if _pair_bound(x, y, z, i, j, lo, hi, measure) < v_lo:
+                if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
                     continue
-                for k in range(j + 1, n):
-                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                    if v < v_lo or v > v_hi:
+                for kb in range((j + 1) // BLOCK, nb):
+                    if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
                         continue
-                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
-                    hist[i, b] += 1
+                    for k in range(max(j + 1, kb * BLOCK), min(n, kb * BLOCK + BLOCK)):
+                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                        if v < v_lo or v > v_hi:
+                            continue
+                        b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                        hist[i, b] += 1
     return hist
 
 
@@ -237,12 +271,15 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = _suffix_boxes(x, y, z)
+    blo, bhi = _block_boxes(x, y, z)
+    nb = blo.shape[0]
     total = offsets[n]
     triples = np.empty((total, 3), dtype=np.int32)
     values = np.empty(total, dtype=np.float64)
     counts = np.zeros(n, dtype=np.int64)
     scale = nbins / (v_hi - v_lo)
     v_cut = v_lo + bin_lo / scale
+    cut = v_cut * (1.0 - SLACK) - 1e-300   # v_cut may round a hair above the bin edge
     spacing2 = spacing * spacing
     height2 = height_ratio * height_ratio
     for t in prange((n + 1) // 2):
@@ -260,23 +297,27 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
-                # v_cut may round a hair above the bin edge: test the bound with slack
-                if _pair_bound(x, y, z, i, j, lo, hi, measure) < v_cut * (1.0 - 1e-9) - 1e-300:
+                if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
                     continue
-                for k in range(j + 1, n):
-                    v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                    if v < v_lo or v > v_hi:
-                        continue
-                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
-                    if b < bin_lo:
-                        continue
-                    triples[w, 0] = i
-                    triples[w, 1] = j
-                    triples[w, 2] = k
-                    values[w] = v
-                    w += 1
+                for kb in range((j + 1) // BLOCK, nb):
                     if w >= end:
                         break
+                    if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
+                        continue
+                    for k in range(max(j + 1, kb * BLOCK), min(n, kb * BLOCK + BLOCK)):
+                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                        if v < v_lo or v > v_hi:
+                            continue
+                        b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                        if b < bin_lo:
+                            continue
+                        triples[w, 0] = i
+                        triples[w, 1] = j
+                        triples[w, 2] = k
+                        values[w] = v
+                        w += 1
+                        if w >= end:
+                            break
             counts[i] = w - offsets[i]
     return triples, values, counts
 

@@ -33,8 +33,13 @@ def join(con, features_glob, cfg, log=print):
     h = bin_width(cfg)
     sql.view_parquet(con, "features", features_glob)
     con.execute("create or replace temp table ref as select * from features where view = 0")
-    sql.materialise(con, "members", "match_members")
-    sql.materialise(con, "probe", "match_probes", {"tol": tol, "h": h})
+    k = int(cfg["matches"]["sub_bins"])
+    t = time.perf_counter()
+    sql.materialise(con, "members", "match_members", {"h": h, "k": k})
+    sql.materialise(con, "probe", "match_probes", {"tol": tol, "h": h, "k": k})
+    log(f"matches: {con.execute('select count(*) from members').fetchone()[0]:,} members, "
+        f"{con.execute('select count(*) from probe').fetchone()[0]:,} probes "
+        f"({time.perf_counter() - t:.1f} s)")
     con.execute("create or replace temp table found as select * from (" + sql.text("match_round")
                 + ") limit 0", {"lo": 1, "hi": 0, "tol": tol, "cos_cone": cos_cone})
     stats = []
