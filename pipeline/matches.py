@@ -18,6 +18,13 @@ from . import sql
 from .candidates import bin_width
 
 
+# the members as the rounds read them: ranked in their cell (sub = 0), or in their sub-cell
+CELL_VIEW = ("create or replace temp view members as select * exclude (sub, cell_rank, sub_rank), "
+             "0 as sub, cell_rank as rank from member_table")
+SUB_VIEW = ("create or replace temp view members as select * exclude (cell_rank, sub_rank), "
+            "sub_rank as rank from member_table")
+
+
 def join(con, features_glob, cfg, log=print):
     """Run the join; leave table ``matches`` in ``con`` and return round statistics.
 
@@ -31,20 +38,34 @@ def join(con, features_glob, cfg, log=print):
     tol = float(cfg["matches"]["distance_tolerance"])
     cos_cone = math.cos(math.atan(float(cfg["matches"]["friction"])))
     h = bin_width(cfg)
-    sql.view_parquet(con, "features", features_glob)
-    con.execute("create or replace temp table ref as select * from features where view = 0")
     k = int(cfg["matches"]["sub_bins"])
+    cell_rounds = int(cfg["matches"]["cell_rounds"])
+    sql.view_parquet(con, "features", features_glob)
     t = time.perf_counter()
-    sql.materialise(con, "members", "match_members", {"h": h, "k": k})
-    sql.materialise(con, "probe", "match_probes", {"tol": tol, "h": h, "k": k})
-    log(f"matches: {con.execute('select count(*) from members').fetchone()[0]:,} members, "
+    con.execute("create or replace temp table ref as select * from features where view = 0")
+    sql.materialise(con, "member_table", "match_members", {"h": h, "k": k})
+    sql.materialise(con, "sub_cells", "match_cells")
+    con.execute(CELL_VIEW)
+    span = int(cfg["matches"]["cells_per_range"]) + 2
+    sql.materialise(con, "probe", "match_probes", {"tol": tol, "h": h, "k": k, "span": span})
+    log(f"matches: {con.execute('select count(*) from member_table').fetchone()[0]:,} members, "
         f"{con.execute('select count(*) from probe').fetchone()[0]:,} probes "
         f"({time.perf_counter() - t:.1f} s)")
     con.execute("create or replace temp table found as select * from (" + sql.text("match_round")
                 + ") limit 0", {"lo": 1, "hi": 0, "tol": tol, "cos_cone": cos_cone})
     stats = []
-    lo, width = 1, 1
+    lo, width, level = 1, 1, "cell"
     while True:
+        if level == "cell" and len(stats) == cell_rounds:
+            # the probes still open go on in the sub-cells of their cell, ranks from 1
+            t = time.perf_counter()
+            con.execute(SUB_VIEW)
+            sql.materialise(con, "probe_next", "match_expand", {"tol": tol, "h": h, "k": k})
+            con.execute("drop table probe")
+            con.execute("alter table probe_next rename to probe")
+            lo, width, level = 1, 1, "sub-cell"
+            log(f"matches: open probes go on in sub-cells: "
+                f"{con.execute('select count(*) from probe').fetchone()[0]:,} ({time.perf_counter() - t:.1f} s)")
         open_probes = con.execute("select count(*) from probe").fetchone()[0]
         if open_probes == 0:
             break
@@ -56,9 +77,9 @@ def join(con, features_glob, cfg, log=print):
         con.execute("drop table probe")
         con.execute("alter table probe_next rename to probe")
         hits = con.execute("select count(*) from hits").fetchone()[0]
-        stats.append({"ranks": (lo, hi), "open": open_probes, "hits": hits,
+        stats.append({"level": level, "ranks": (lo, hi), "open": open_probes, "hits": hits,
                       "seconds": time.perf_counter() - t})
-        log(f"matches: ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched cells")
+        log(f"matches: {level} ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched")
         lo, width = hi + 1, width * 2
     sql.materialise(con, "matches", "matches")
     return stats

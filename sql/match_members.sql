@@ -1,7 +1,10 @@
--- matches, step 1: every feature view, ranked by quality inside its cell
--- (a cell is one part's bin_0, bin_1, bin_2; rank 1 is the view with the highest q),
--- with the cell's occupancy mask: the cell is split in $k sub-bins per side and bit
--- f_0 * $k^2 + f_1 * $k + f_2 is set when a member lies in sub-cell (f_0, f_1, f_2).
+-- matches, step 1: every feature view located in its cell and sub-cell, ranked by
+-- quality in both (rank 1 is the member with the highest q). Candidate ids are
+-- numbered by descending q within their part (ties by the enumeration order, see
+-- pipeline.candidates), so ordering by candidate, view is ordering by q.
+-- A cell is one part's side bins (bin_0, bin_1, bin_2). Each bin is split in $k
+-- sub-bins; sub-cell (fine_0, fine_1, fine_2) is numbered
+-- sub = fine_0 * $k^2 + fine_1 * $k + fine_2.
 -- input view: features; parameters: $h (log-width of a bin), $k (sub-bins per side)
 with located as (
     select
@@ -15,10 +18,10 @@ select
     part, candidate, view, q,
     side_0, side_1, side_2,
     polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
-    bin_0, bin_1, bin_2,
-    row_number() over cell as rank,
-    count(*) over cell as cell_size,
-    bit_or(cast(1 as hugeint) << cast(fine_0 * $k * $k + fine_1 * $k + fine_2 as integer)) over cell as occupancy
+    bin_0, bin_1, bin_2, fine_0, fine_1, fine_2,
+    cast(fine_0 * $k * $k + fine_1 * $k + fine_2 as integer) as sub,
+    row_number() over (partition by part, bin_0, bin_1, bin_2
+                       order by candidate, view) as cell_rank,
+    row_number() over (partition by part, bin_0, bin_1, bin_2, fine_0, fine_1, fine_2
+                       order by candidate, view) as sub_rank
 from located
-window cell as (partition by part, bin_0, bin_1, bin_2 order by q desc, candidate, view
-                rows between unbounded preceding and unbounded following)

@@ -14,13 +14,13 @@ open as (
     from probe as p
     anti join hits as h
         on h.part = p.part and h.candidate = p.candidate and h.match_part = p.match_part
-       and h.bin_0 = p.bin_0 and h.bin_1 = p.bin_1 and h.bin_2 = p.bin_2
+       and h.bin_0 = p.bin_0 and h.bin_1 = p.bin_1 and h.bin_2 = p.bin_2 and h.sub = p.sub
     where p.cell_size > $hi
 )
 select o.*
 from open as o
 join members as m
-    on m.part = o.match_part and m.bin_0 = o.bin_0 and m.bin_1 = o.bin_1 and m.bin_2 = o.bin_2
+    on m.part = o.match_part and m.bin_0 = o.bin_0 and m.bin_1 = o.bin_1 and m.bin_2 = o.bin_2 and m.sub = o.sub
    and m.rank = $hi + 1
 left join best as b
     on b.part = o.part and b.candidate = o.candidate and b.match_part = o.match_part

@@ -5,14 +5,14 @@
 -- input views: probe (open probes), members, ref; parameters: $lo, $hi, $tol, $cos_cone
 with tried as (
     select
-        p.part, p.candidate, p.match_part, p.bin_0, p.bin_1, p.bin_2,
+        p.part, p.candidate, p.match_part, p.bin_0, p.bin_1, p.bin_2, p.sub,
         m.rank, m.candidate as match_candidate, m.view as match_view, m.q as match_q
     from probe as p
     join ref as r
         on r.part = p.part and r.candidate = p.candidate
     join members as m
         on m.part = p.match_part
-       and m.bin_0 = p.bin_0 and m.bin_1 = p.bin_1 and m.bin_2 = p.bin_2
+       and m.bin_0 = p.bin_0 and m.bin_1 = p.bin_1 and m.bin_2 = p.bin_2 and m.sub = p.sub
        and m.rank between $lo and $hi
     where abs(m.side_0 - r.side_0) <= $tol * r.side_0
       and abs(m.side_1 - r.side_1) <= $tol * r.side_1
@@ -25,7 +25,7 @@ with tried as (
               + cos(radians(r.polar_2)) * cos(radians(m.polar_2))) >= $cos_cone
 )
 select
-    part, candidate, match_part, bin_0, bin_1, bin_2,
+    part, candidate, match_part, bin_0, bin_1, bin_2, sub,
     arg_min(match_candidate, rank) as match_candidate,
     arg_min(match_view, rank) as match_view,
     arg_min(match_q, rank) as match_q

@@ -86,9 +86,16 @@ def brute_force(grasps, tol, cos_cone):
     return best
 
 
-def test_join_equals_brute_force(tmp_path):
+@pytest.mark.parametrize("layout", [
+    # (cells_per_range, sub_bins, cell_rounds): whole cells only, sub-cells only,
+    # the default switch after a few rounds, and finer cells
+    (1, 1, 64), (1, 4, 0), (1, 4, 2), (2, 5, 1)])
+def test_join_equals_brute_force(tmp_path, layout):
     rng = np.random.default_rng(7)
-    cfg = config.load(None, ["matches.distance_tolerance=0.05", "matches.friction=0.7"])
+    cpr, sub_bins, cell_rounds = layout
+    cfg = config.load(None, ["matches.distance_tolerance=0.05", "matches.friction=0.7",
+                             f"matches.cells_per_range={cpr}", f"matches.sub_bins={sub_bins}",
+                             f"matches.cell_rounds={cell_rounds}"])
     tol = cfg["matches"]["distance_tolerance"]
     cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
     h = bin_width(cfg)
@@ -98,7 +105,9 @@ def test_join_equals_brute_force(tmp_path):
         triples = np.arange(3 * c).reshape(c, 3)
         faces = np.arange(3 * c)
         order, sides, angles = features.canonical(pts, nrm, faces, triples)
-        q = rng.uniform(0.5, 1.0, c).round(3)   # ties in q exercise the candidate tie-break
+        # candidate ids run in descending q, as pipeline.candidates numbers them;
+        # ties in q exercise the candidate tie-break
+        q = np.sort(rng.uniform(0.5, 1.0, c).round(3))[::-1]
         vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
         cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
         cols.update(_feature_columns(vs, va, h))
