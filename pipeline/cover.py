@@ -11,8 +11,14 @@ from itertools import combinations
 from . import sql
 
 
+def served(con):
+    """Materialise ``sql/cover.sql`` as table ``cover`` (one row per candidate)."""
+    sql.materialise(con, "cover", "cover")
+    return con.table("cover")
+
+
 def part_sets(con):
-    """Per distinct part set: the best grasp serving exactly that set.
+    """Per distinct part set: the best grasp serving exactly that set (reads ``cover``).
 
     Returns
     -------
@@ -20,8 +26,7 @@ def part_sets(con):
         ``parts`` (tuple of names), ``part``, ``candidate``, ``worst_q``; best first.
     """
     rows = con.execute(
-        "with served as (" + sql.text("cover") + ") "
-        "select parts, part, candidate, worst_q from served "
+        "select parts, part, candidate, worst_q from cover "
         "qualify row_number() over (partition by parts order by worst_q desc, part, candidate) = 1 "
         "order by len(parts) desc, worst_q desc"
     ).fetchall()
@@ -70,13 +75,16 @@ def minimum_cover(sets, all_parts):
 
 
 def choose(con, all_parts):
-    """The cover: ``{"common": bool, "grasps": [set rows], "uncovered": [names]}``."""
+    """The cover: ``{"common": bool, "grasps": [set rows], "uncovered": [names]}``.
+
+    Reads table ``cover`` (see :func:`served`).
+    """
     sets = part_sets(con)
     all_parts = sorted(all_parts)
     common = [s for s in sets if len(s["parts"]) == len(all_parts)]
     if common:
-        n_common = con.execute("with served as (" + sql.text("cover") + ") "
-                               "select count(*) from served where n_parts = $1", [len(all_parts)]).fetchone()[0]
+        n_common = con.execute("select count(*) from cover where n_parts = $1",
+                               [len(all_parts)]).fetchone()[0]
         return {"common": True, "grasps": [common[0]], "uncovered": [], "n_common": n_common}
     chosen = minimum_cover(sets, all_parts)
     if chosen is None:

@@ -35,22 +35,57 @@ def _frame(p0, p1, p2):
     return rot
 
 
-@njit(cache=True)
-def _angles(rot, a, out, k):
-    u = rot @ a
-    if u[2] < 0.0 or (u[2] == 0.0 and (u[1] < 0.0 or (u[1] == 0.0 and u[0] < 0.0))):
-        u = -u
-    out[2 * k] = np.degrees(np.arccos(min(1.0, max(-1.0, u[2]))))
-    out[2 * k + 1] = np.degrees(np.arctan2(u[1], u[0]))
+@njit(cache=True, inline="always")
+def _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, a0, a1, a2):
+    """Polar and azimuth (deg) of axis ``a`` in the frame, its sign flipped to z >= 0."""
+    u0 = ex0 * a0 + ex1 * a1 + ex2 * a2
+    u1 = ey0 * a0 + ey1 * a1 + ey2 * a2
+    u2 = ez0 * a0 + ez1 * a1 + ez2 * a2
+    if u2 < 0.0 or (u2 == 0.0 and (u1 < 0.0 or (u1 == 0.0 and u0 < 0.0))):
+        u0, u1, u2 = -u0, -u1, -u2
+    return np.degrees(np.arccos(min(1.0, max(-1.0, u2)))), np.degrees(np.arctan2(u1, u0))
 
 
-@njit(cache=True)
-def _sides(p, labels):
-    s = np.empty(3)
-    for k in range(3):
-        d = p[labels[(k + 1) % 3]] - p[labels[(k + 2) % 3]]
-        s[k] = np.sqrt((d * d).sum())
-    return s
+@njit(cache=True, inline="always")
+def _features(points, normals, l0, l1, l2, out, w):
+    """Angles of labelled contacts ``l0, l1, l2`` into ``out[w, 0:6]`` (allocation free)."""
+    dx0 = points[l1, 0] - points[l0, 0]
+    dx1 = points[l1, 1] - points[l0, 1]
+    dx2 = points[l1, 2] - points[l0, 2]
+    d20 = points[l2, 0] - points[l0, 0]
+    d21 = points[l2, 1] - points[l0, 1]
+    d22 = points[l2, 2] - points[l0, 2]
+    nx = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
+    ex0, ex1, ex2 = dx0 / nx, dx1 / nx, dx2 / nx
+    z0 = dx1 * d22 - dx2 * d21
+    z1 = dx2 * d20 - dx0 * d22
+    z2 = dx0 * d21 - dx1 * d20
+    nz = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    ez0, ez1, ez2 = z0 / nz, z1 / nz, z2 / nz
+    ey0 = ez1 * ex2 - ez2 * ex1
+    ey1 = ez2 * ex0 - ez0 * ex2
+    ey2 = ez0 * ex1 - ez1 * ex0
+    k = 0
+    for lab in (l0, l1, l2):
+        p, a = _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2,
+                     normals[lab, 0], normals[lab, 1], normals[lab, 2])
+        out[w, 2 * k] = p
+        out[w, 2 * k + 1] = a
+        k += 1
+
+
+@njit(cache=True, inline="always")
+def _dist(points, a, b):
+    d0 = points[a, 0] - points[b, 0]
+    d1 = points[a, 1] - points[b, 1]
+    d2 = points[a, 2] - points[b, 2]
+    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@njit(cache=True, inline="always")
+def _before(s, f, a, b):
+    """Contact a comes before b: shorter opposite side, ties by smaller face id."""
+    return s[a] < s[b] or (s[a] == s[b] and f[a] < f[b])
 
 
 @njit(parallel=True, cache=True)
@@ -78,30 +113,27 @@ def canonical(points, normals, faces, triples):
     order = np.empty((c, 3), dtype=np.int64)
     sides = np.empty((c, 3))
     angles = np.empty((c, 6))
-    ident = np.array([0, 1, 2])
     for r in prange(c):
-        p = points[triples[r]]
-        s = _sides(p, ident)
-        lab = np.argsort(s)
-        # ties: smaller face id first, so the order does not depend on input order
-        for a in range(2):
-            for b in range(2 - a):
-                x, y = lab[b], lab[b + 1]
-                if s[x] == s[y] and faces[triples[r, x]] > faces[triples[r, y]]:
-                    lab[b], lab[b + 1] = y, x
-        for k in range(3):
-            order[r, k] = triples[r, lab[k]]
-            sides[r, k] = s[lab[k]]
-        q = points[order[r]]
-        rot = _frame(q[0], q[1], q[2])
-        for k in range(3):
-            _angles(rot, normals[order[r, k]], angles[r], k)
+        t0, t1, t2 = triples[r, 0], triples[r, 1], triples[r, 2]
+        s = (_dist(points, t1, t2), _dist(points, t0, t2), _dist(points, t0, t1))
+        f = (faces[t0], faces[t1], faces[t2])
+        a, b, e = 0, 1, 2                       # sort the three labels (network of 3)
+        if _before(s, f, b, a):
+            a, b = b, a
+        if _before(s, f, e, b):
+            b, e = e, b
+        if _before(s, f, b, a):
+            a, b = b, a
+        tri = (t0, t1, t2)
+        order[r, 0], order[r, 1], order[r, 2] = tri[a], tri[b], tri[e]
+        sides[r, 0], sides[r, 1], sides[r, 2] = s[a], s[b], s[e]
+        _features(points, normals, tri[a], tri[b], tri[e], angles, r)
     return order, sides, angles
 
 
-@njit(cache=True)
-def _admissible(s, perm, ratio):
-    return s[perm[0]] <= ratio * s[perm[1]] and s[perm[1]] <= ratio * s[perm[2]]
+@njit(cache=True, inline="always")
+def _admissible(s0, s1, s2, ratio):
+    return s0 <= ratio * s1 and s1 <= ratio * s2
 
 
 @njit(parallel=True, cache=True)
@@ -121,7 +153,7 @@ def views(points, normals, order, sides, ratio):
     counts = np.zeros(c, dtype=np.int64)
     for r in prange(c):
         for v in range(6):
-            if _admissible(sides[r], PERMS[v], ratio):
+            if _admissible(sides[r, PERMS[v, 0]], sides[r, PERMS[v, 1]], sides[r, PERMS[v, 2]], ratio):
                 counts[r] += 1
     offsets = np.zeros(c + 1, dtype=np.int64)
     offsets[1:] = np.cumsum(counts)
@@ -133,17 +165,13 @@ def views(points, normals, order, sides, ratio):
     for r in prange(c):
         w = offsets[r]
         for v in range(6):
-            perm = PERMS[v]
-            if not _admissible(sides[r], perm, ratio):
+            p0, p1, p2 = PERMS[v, 0], PERMS[v, 1], PERMS[v, 2]
+            if not _admissible(sides[r, p0], sides[r, p1], sides[r, p2], ratio):
                 continue
             cand[w] = r
             view[w] = v
-            lab = order[r][perm]
-            q = points[lab]
-            rot = _frame(q[0], q[1], q[2])
-            for k in range(3):
-                vsides[w, k] = sides[r, perm[k]]
-                _angles(rot, normals[lab[k]], vangles[w], k)
+            vsides[w, 0], vsides[w, 1], vsides[w, 2] = sides[r, p0], sides[r, p1], sides[r, p2]
+            _features(points, normals, order[r, p0], order[r, p1], order[r, p2], vangles, w)
             w += 1
     return cand, view, vsides, vangles
 

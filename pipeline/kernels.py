@@ -323,6 +323,27 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
 
 
 @njit(parallel=True, cache=True, fastmath=True)
+def sample_pass(points, idx, spacing, height_ratio, measure):
+    """Measure of each given triple ``idx (s, 3) int64`` (any order), -1.0 when not valid."""
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    out = np.empty(idx.shape[0])
+    for r in prange(idx.shape[0]):
+        i, j, k = idx[r, 0], idx[r, 1], idx[r, 2]
+        out[r] = -1.0
+        if i == j or i == k or j == k:
+            continue
+        ax, ay, az = _pair(x, y, z, i, j)
+        if ax + ay + az < spacing2:
+            continue
+        out[r] = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+    return out
+
+
+@njit(parallel=True, cache=True, fastmath=True)
 def floor_pass(points):
     """The enumeration floor: evaluate eq. (2) on every 3-subset once, nothing else.
 

@@ -56,21 +56,20 @@ def _params(cfg):
 
 
 def sample_values(points, cfg, size, rng):
-    """Measures of ``size`` uniform random valid triples (numpy, for the estimates)."""
-    n = len(points)
+    """Measures of the valid ones among ``size`` uniform random triples, and their share.
+
+    Returns
+    -------
+    values : (m,) float64
+    valid_fraction : float
+    """
     spacing, height, measure = _params(cfg)
-    idx = rng.integers(0, n, size=(size, 3))
-    p = points[idx]
-    d = np.stack([p[:, 0] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=1) ** 2
-    a, b, c = d.sum(axis=2).T
-    a16 = 2 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
-    lmax = np.maximum(a, np.maximum(b, c))
-    ok = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
-    ok &= (np.minimum(a, np.minimum(b, c)) >= spacing * spacing)
-    ok &= a16 >= 4 * height * height * lmax * lmax
-    var = d.sum(axis=1) / 9.0
-    v = var.sum(axis=1) if measure == 1 else np.linalg.norm(var, axis=1)
-    return v[ok], ok.mean()
+    if len(points) < 3:
+        return np.empty(0), 0.0
+    idx = rng.integers(0, len(points), size=(size, 3))
+    v = kernels.sample_pass(points, idx, spacing, height, measure)
+    ok = v >= 0.0
+    return v[ok], float(ok.mean())
 
 
 def check_memory(windows, cfg):

@@ -21,6 +21,7 @@ import hashlib
 import json
 import resource
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -84,8 +85,12 @@ def run(parts_dir, out, cfg, log=print):
             w.triples = w.values = w.hist = None
             log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
         del windows
-        store.write_partitioned(cand_tables, out / "candidates")
-        store.write_partitioned(view_tables, out / "features")
+        # the two tables are written side by side (pyarrow releases the GIL)
+        with ThreadPoolExecutor(2) as pool:
+            jobs = [pool.submit(store.write_partitioned, cand_tables, out / "candidates", "lz4"),
+                    pool.submit(store.write_partitioned, view_tables, out / "features", "lz4")]
+            for job in jobs:
+                job.result()
         del cand_tables, view_tables
         manifest.forget_from(["matches"])
         manifest.record("candidates", k_cand, summary=summary)
@@ -106,7 +111,7 @@ def run(parts_dir, out, cfg, log=print):
     seconds["matches"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    store.write_table(con.sql(sql.text("cover")).arrow(), out / "cover.parquet")
+    store.write_table(cover.served(con).arrow(), out / "cover.parquet")
     chosen = cover.choose(con, names)
     seconds["cover"] = time.perf_counter() - t
 

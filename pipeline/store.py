@@ -55,7 +55,7 @@ def write_text(text, path):
     return Path(path)
 
 
-def write_partitioned(tables, folder):
+def write_partitioned(tables, folder, compression="zstd"):
     """Write one Parquet file per part: ``folder/part=<name>/data.parquet``.
 
     Parameters
@@ -64,6 +64,9 @@ def write_partitioned(tables, folder):
         Per-part tables; each should carry its own ``part`` column.
     folder : Path
         Stage folder; replaced as a whole, so no stale part survives.
+    compression : str
+        Parquet codec (``lz4`` writes the large candidate tables about twice as fast
+        as ``zstd``, for files about 25 % larger).
     """
     folder = Path(folder)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix="." + folder.name + "."))
@@ -71,7 +74,7 @@ def write_partitioned(tables, folder):
         for name, table in tables.items():
             sub = tmp / part_dir(name)
             sub.mkdir()
-            pq.write_table(table, sub / "data.parquet", compression="zstd")
+            pq.write_table(table, sub / "data.parquet", compression=compression)
         if folder.exists():
             old = folder.with_name("." + folder.name + ".old")
             shutil.rmtree(old, ignore_errors=True)
