@@ -26,7 +26,8 @@ DEFAULTS = {
         "min_height_ratio": 0.05,
         "max_memory_gib": 6.0,
     },
-    "matches": {"distance_tolerance": 0.05, "friction": 0.7, "cells_per_range": 1, "sub_bins": 4, "cell_rounds": 4},
+    "matches": {"distance_tolerance": 0.05, "friction": 0.7, "cells_per_range": 1, "sub_bins": 4, "cell_rounds": 6,
+                "memory_gib": 4.0},
     "verify": {"surface_tolerance": 1e-6},
 }
 
@@ -122,6 +123,7 @@ def validate(cfg):
     number("matches", "cells_per_range", 1, hi=16)
     number("matches", "sub_bins", 1, hi=5)
     number("matches", "cell_rounds", 0, hi=64)
+    number("matches", "memory_gib", 0, lo_open=True)
     number("verify", "surface_tolerance", 0, lo_open=True)
     for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
                          ("quality", "sample_size"), ("quality", "seed"), ("matches", "cells_per_range"), ("matches", "sub_bins"),

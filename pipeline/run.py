@@ -20,6 +20,7 @@ recomputed, so a killed run picks up where it stopped.
 import hashlib
 import json
 import resource
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -96,7 +97,7 @@ def run(parts_dir, out, cfg, log=print):
         manifest.record("candidates", k_cand, summary=summary)
         seconds["candidates"] = time.perf_counter() - t
 
-    con = sql.connect()
+    con = sql.connect(memory_gib=cfg["matches"]["memory_gib"], spill_dir=out / ".spill")
     sql.view_parquet(con, "candidates", store.glob(out / "candidates"))
     counts = dict(con.execute("select part, count(*) from candidates group by part").fetchall())
     k_match = _key(k_cand, cfg["matches"])
@@ -134,6 +135,8 @@ def run(parts_dir, out, cfg, log=print):
     store.write_table(design_table(doc), out / "design.parquet")
     seconds["design"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t_all
+    con.close()
+    shutil.rmtree(out / ".spill", ignore_errors=True)
 
     result = {
         "parts": names,

@@ -12,11 +12,26 @@ def text(name):
     return (SQL_DIR / f"{name}.sql").read_text()
 
 
-def connect(threads=None):
+def connect(threads=None, memory_gib=None, spill_dir=None):
+    """An in-memory DuckDB connection.
+
+    Parameters
+    ----------
+    threads : int, optional
+    memory_gib : float, optional
+        DuckDB's memory limit; past it, joins and sorts spill to ``spill_dir``.
+    spill_dir : path, optional
+        Where DuckDB spills (default: its own choice, ``.tmp`` in the working folder).
+    """
     con = duckdb.connect()
     if threads:
         con.execute(f"set threads = {int(threads)}")
     con.execute("set preserve_insertion_order = false")
+    if memory_gib:
+        con.execute(f"set memory_limit = '{int(float(memory_gib) * 1024)}MiB'")
+    if spill_dir:
+        Path(spill_dir).mkdir(parents=True, exist_ok=True)
+        con.execute("set temp_directory = $1", [str(spill_dir)])
     return con
 
 

@@ -20,6 +20,7 @@ select
     polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
     bin_0, bin_1, bin_2, fine_0, fine_1, fine_2,
     cast(fine_0 * $k * $k + fine_1 * $k + fine_2 as integer) as sub,
+    candidate * 8 + view as member_order,
     row_number() over (partition by part, bin_0, bin_1, bin_2
                        order by candidate, view) as cell_rank,
     row_number() over (partition by part, bin_0, bin_1, bin_2, fine_0, fine_1, fine_2

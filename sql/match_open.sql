@@ -1,11 +1,14 @@
 -- matches, step 4 (after a round): the probes still open. A probe closes when its cell
 -- gave a match (the first in rank order is that cell's best), when its cell has no
--- member past rank $hi, or when the next member's q cannot beat the best match already
--- found for the same reference grasp and part (ties in q stay open; output-sensitive: near-identical
--- neighbours are never tested once a better match is known).
+-- member past rank $hi, or when its next member cannot beat the best match already
+-- found for the same reference grasp and part. Members are ordered by
+-- member_order = candidate * 8 + view, and candidate ids run in descending q with ties
+-- by id, so a smaller member_order is a better match: higher q, or equal q and the
+-- smaller id (the tie-break of step 5). Output-sensitive: near-identical neighbours
+-- are never tested once a better match is known, ties in q included.
 -- input views: probe, hits (this round), found (all rounds), members; parameter: $hi
 with best as (
-    select part, candidate, match_part, max(match_q) as best_q
+    select part, candidate, match_part, min(match_candidate * 8 + match_view) as best_order
     from found
     group by all
 ),
@@ -24,4 +27,4 @@ join members as m
    and m.rank = $hi + 1
 left join best as b
     on b.part = o.part and b.candidate = o.candidate and b.match_part = o.match_part
-where b.best_q is null or m.q >= b.best_q
+where b.best_order is null or m.member_order < b.best_order
