@@ -38,7 +38,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     cfg = config.load(args.config)
-    loaded = [parts.load(f) for f in parts.discover(args.parts)]
+    loaded = [parts.load(f, cfg) for f in parts.discover(args.parts)]
     bands = [boundary.band(p, cfg["boundary"]["layers"]) for p in loaded]
     floors, totals, results = [], [], []
     for r in range(args.repeat):

@@ -12,7 +12,7 @@ from pathlib import Path
 from .errors import InputError
 
 DEFAULTS = {
-    "mesh": {"units": "mm"},
+    "mesh": {"units": "mm", "edge_length": 10.0, "thin_ratio": 0.05, "cad_timeout_s": 300.0},
     "boundary": {"layers": 5},
     "quality": {
         "measure": "trace",
@@ -109,6 +109,9 @@ def validate(cfg):
 
     if cfg["mesh"]["units"] not in UNITS:
         raise InputError(f"config mesh.units = {cfg['mesh']['units']!r}: expected one of {sorted(UNITS)}")
+    number("mesh", "edge_length", 0, lo_open=True)
+    number("mesh", "thin_ratio", 0, lo_open=True, hi=1.0)
+    number("mesh", "cad_timeout_s", 0, lo_open=True)
     number("boundary", "layers", 1)
     if cfg["quality"]["measure"] not in MEASURES:
         raise InputError(f"config quality.measure = {cfg['quality']['measure']!r}: expected 'paper' or 'trace'")

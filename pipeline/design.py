@@ -111,7 +111,7 @@ def verify(design, sources, cfg):
         for name, pl in g["placements"].items():
             where = f"grasp {gi}, part {name}"
             if name not in meshes:
-                meshes[name] = parts.load(sources[name], cfg["mesh"]["units"])
+                meshes[name] = parts.load(sources[name], cfg)
             m = meshes[name]
             faces = np.array(pl["faces"])
             if faces.min() < 0 or faces.max() >= len(m.faces):

@@ -100,6 +100,35 @@ def _pair_bound(x, y, z, i, j, lo, hi, r, measure):
     return np.sqrt(bx * bx + by * by + bz * bz)
 
 
+@njit(cache=True, inline="always", fastmath=True)
+def _axis_lower(xi, xj, lo, hi):
+    """Smallest population variance * 9 of {xi, xj, xk} over xk in [lo, hi] (convex in xk)."""
+    m = min(max(0.5 * (xi + xj), lo), hi)
+    d = xi - xj
+    e = xi - m
+    f = xj - m
+    return d * d + e * e + f * f
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _pair_lower(x, y, z, i, j, lo, hi, r, measure):
+    """Lower bound of the measure of (i, j, k) over every k in box ``lo[r], hi[r]``."""
+    bx = _axis_lower(x[i], x[j], lo[r, 0], hi[r, 0]) * (1.0 / 9.0)
+    by = _axis_lower(y[i], y[j], lo[r, 1], hi[r, 1]) * (1.0 / 9.0)
+    bz = _axis_lower(z[i], z[j], lo[r, 2], hi[r, 2]) * (1.0 / 9.0)
+    if measure == 1:
+        return bx + by + bz
+    return np.sqrt(bx * bx + by * by + bz * bz)
+
+
+@njit(cache=True)
+def _is_sorted(x):
+    for k in range(1, x.shape[0]):
+        if x[k] < x[k - 1]:
+            return False
+    return True
+
+
 @njit(cache=True)
 def _suffix_boxes(x, y, z):
     """Row j: the bounding box of points j+1..n-1 (every k the loops pair with j)."""
@@ -226,21 +255,34 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
     cut = v_lo * (1.0 - SLACK)
     spacing2 = spacing * spacing
     height2 = height_ratio * height_ratio
+    # every triple with two contacts further apart than sqrt(6 v_hi) along x exceeds
+    # v_hi (var_x >= dx^2 / 6): with points sorted by x the loops stop there
+    top = v_hi * (1.0 + SLACK)
+    reach2 = 6.0 * top if _is_sorted(x) else np.inf
     for t in prange((n + 1) // 2):
         for side in range(2):
             i = _row_of(np.int64(t), side, np.int64(n))
             if i < 0:
                 continue
             for j in range(i + 1, n):
+                if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
+                    break
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
                 if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
                     continue
+                if _pair_lower(x, y, z, i, j, lo, hi, j, measure) > top:
+                    continue
                 for kb in range((j + 1) // BLOCK, nb):
+                    k0 = max(j + 1, kb * BLOCK)
+                    if (x[k0] - x[i]) * (x[k0] - x[i]) > reach2:
+                        break
                     if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
                         continue
-                    for k in range(max(j + 1, kb * BLOCK), min(n, kb * BLOCK + BLOCK)):
+                    if _pair_lower(x, y, z, i, j, blo, bhi, kb, measure) > top:
+                        continue
+                    for k in range(k0, min(n, kb * BLOCK + BLOCK)):
                         v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
                         if v < v_lo or v > v_hi:
                             continue
@@ -282,6 +324,10 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
     cut = v_cut * (1.0 - SLACK) - 1e-300   # v_cut may round a hair above the bin edge
     spacing2 = spacing * spacing
     height2 = height_ratio * height_ratio
+    # every triple with two contacts further apart than sqrt(6 v_hi) along x exceeds
+    # v_hi (var_x >= dx^2 / 6): with points sorted by x the loops stop there
+    top = v_hi * (1.0 + SLACK)
+    reach2 = 6.0 * top if _is_sorted(x) else np.inf
     for t in prange((n + 1) // 2):
         for side in range(2):
             i = _row_of(np.int64(t), side, np.int64(n))
@@ -292,6 +338,8 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
             if w == end:
                 continue
             for j in range(i + 1, n):
+                if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
+                    break
                 if w >= end:
                     break
                 ax, ay, az = _pair(x, y, z, i, j)
@@ -299,12 +347,19 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                     continue
                 if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
                     continue
+                if _pair_lower(x, y, z, i, j, lo, hi, j, measure) > top:
+                    continue
                 for kb in range((j + 1) // BLOCK, nb):
+                    k0 = max(j + 1, kb * BLOCK)
+                    if (x[k0] - x[i]) * (x[k0] - x[i]) > reach2:
+                        break
                     if w >= end:
                         break
                     if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
                         continue
-                    for k in range(max(j + 1, kb * BLOCK), min(n, kb * BLOCK + BLOCK)):
+                    if _pair_lower(x, y, z, i, j, blo, bhi, kb, measure) > top:
+                        continue
+                    for k in range(k0, min(n, kb * BLOCK + BLOCK)):
                         v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
                         if v < v_lo or v > v_hi:
                             continue

@@ -1,19 +1,26 @@
-"""Stage 1, parts: find and load the part meshes of a family, one row per part.
+"""Stage 1, parts: find and load the parts of a family, one row per part.
 
-A part is a triangle mesh file (STL, OBJ, PLY, OFF); its name is the file name without
-the extension. Vertices are merged by position (STL stores every triangle's corners
-separately) so triangles that share an edge are adjacent; the file's triangle order is
-kept, so a face id is the triangle's index in the file.
+A part is a triangle mesh file (STL, OBJ, PLY, OFF) or a CAD file (STEP, IGES: meshed
+by :mod:`pipeline.cad`); its name is the file name without the last extension.
+Vertices are merged by position (STL stores every triangle's corners separately) so
+triangles that share an edge are adjacent, and faces of a CAD model that share an edge
+are stitched. A closed mesh is a solid: a thin one is reduced to its larger skin
+(:mod:`pipeline.sheet`), a thick one is refused. A face id is the triangle's index in
+the part's sheet (the file's triangle order, or the mesher's, less any rim triangles).
 """
 import hashlib
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import cad, sheet
 from .errors import InputError
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
+PART_SUFFIXES = MESH_SUFFIXES + cad.CAD_SUFFIXES
+_CAD_CACHE = {}     # (path, sha256, settings) -> mesher output, for the verification
 
 
 @dataclass
@@ -26,6 +33,11 @@ class Part:
     vertices: np.ndarray
     faces: np.ndarray
     units: str
+    kind: str = "open surface"          # or "larger skin of a thin solid"
+    thickness_mm: float = float("nan")   # 2V/A of a thin solid
+    source_triangles: int = 0            # triangles before the reduction
+    mesher: dict = field(default_factory=dict)   # CAD files: mesher, settings, seconds
+    topology: dict = field(default_factory=dict)  # of the sheet: boundary / T-junction edges, components
 
 
 def discover(folder):
@@ -39,9 +51,9 @@ def discover(folder):
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: parts folder not found")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in PART_SUFFIXES)
     if not files:
-        raise InputError(f"{folder}: no part meshes ({', '.join(MESH_SUFFIXES)}) in this folder")
+        raise InputError(f"{folder}: no part files ({', '.join(PART_SUFFIXES)}) in this folder")
     if len(files) < 2:
         raise InputError(f"{folder}: only one part ({files[0].name}); a common grasp needs at least 2")
     names = {}
@@ -69,22 +81,11 @@ def merge_vertices(vertices, faces):
     return vertices[first], inverse.reshape(-1)[faces]
 
 
-def load(path, units="mm"):
-    """Load one part mesh.
-
-    Raises
-    ------
-    InputError
-        Unreadable or corrupt file, no triangles, non-finite coordinates.
-    """
+def _read_mesh(path, units):
     import trimesh
 
     from .config import UNITS
 
-    path = Path(path)
-    data = path.read_bytes()
-    if not data:
-        raise InputError(f"{path}: empty file")
     try:
         mesh = trimesh.load(path, process=False, force="mesh")
     except Exception as e:  # trimesh raises many types for corrupt files
@@ -97,9 +98,59 @@ def load(path, units="mm"):
         raise InputError(f"{path}: coordinates contain NaN or infinity")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(f"{path}: a face refers to a vertex that does not exist")
-    vertices = vertices * UNITS[units]
+    return vertices * UNITS[units], faces
+
+
+def _read_cad(path, sha, cfg):
+    key = (str(Path(path).resolve()), sha, json.dumps(cad.settings(cfg), sort_keys=True))
+    if key not in _CAD_CACHE:
+        if len(_CAD_CACHE) > 64:
+            _CAD_CACHE.clear()
+        _CAD_CACHE[key] = cad.mesh(path, cfg)
+    return _CAD_CACHE[key]
+
+
+def load(path, cfg=None):
+    """Load one part as an open sheet surface in mm.
+
+    Parameters
+    ----------
+    path : path of a mesh or CAD file
+    cfg : dict, optional
+        The run config (``mesh`` section: units, edge_length, thin_ratio...).
+
+    Raises
+    ------
+    InputError
+        Unreadable or corrupt file, no triangles, non-finite coordinates, a closed solid
+        that is not a thin sheet.
+    """
+    from . import config
+
+    cfg = cfg or config.load(None)
+    path = Path(path)
+    data = path.read_bytes()
+    if not data:
+        raise InputError(f"{path}: empty file")
+    sha = hashlib.sha256(data).hexdigest()
+    surface, mesher = None, {}
+    if path.suffix.lower() in cad.CAD_SUFFIXES:
+        vertices, faces, surface, mesher = _read_cad(path, sha, cfg)
+        units = mesher["declared_units"] or "mm"
+    else:
+        units = cfg["mesh"]["units"]
+        vertices, faces = _read_mesh(path, units)
     vertices, faces = merge_vertices(vertices, faces)
-    return Part(path.stem, path, hashlib.sha256(data).hexdigest(), vertices, faces, units)
+    source_triangles = len(faces)
+    kind, thickness = "open surface", float("nan")
+    good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    if good.any() and sheet.topology(faces[good])["boundary_edges"] == 0:
+        faces, _, info = sheet.reduce_solid(vertices, faces[good], cfg, str(path),
+                                            None if surface is None else surface[good])
+        kind, thickness = info["sheet"], info["thickness_mm"]
+        mesher = {**mesher, "skin_depth_mm": info["skin_depth_mm"]}
+    return Part(path.stem, path, sha, vertices, faces, units, kind, thickness, source_triangles,
+                mesher, sheet.topology(faces))
 
 
 def table(parts):
@@ -114,7 +165,19 @@ def table(parts):
             "source": [str(p.path) for p in parts],
             "sha256": [p.sha256 for p in parts],
             "triangles": np.array([len(p.faces) for p in parts], dtype=np.int64),
+            "source_triangles": np.array([p.source_triangles for p in parts], dtype=np.int64),
             "units": [p.units for p in parts],
+            "sheet": [p.kind for p in parts],
+            "thickness_mm": np.array([p.thickness_mm for p in parts], dtype=np.float64),
+            "boundary_edges": np.array([p.topology.get("boundary_edges", 0) for p in parts], dtype=np.int64),
+            "nonmanifold_edges": np.array([p.topology.get("nonmanifold_edges", 0) for p in parts], dtype=np.int64),
+            "boundary_loops": np.array([p.topology.get("boundary_loops", 0) for p in parts], dtype=np.int64),
+            "components": np.array([p.topology.get("components", 0) for p in parts], dtype=np.int64),
+            "mesher": [p.mesher.get("mesher") for p in parts],
+            "mesher_settings": [json.dumps({k: v for k, v in p.mesher.items()
+                                            if k not in ("seconds", "mesher")}, sort_keys=True)
+                                if p.mesher else None for p in parts],
+            "meshing_seconds": np.array([p.mesher.get("seconds", np.nan) for p in parts], dtype=np.float64),
             "min_x": lo[:, 0], "min_y": lo[:, 1], "min_z": lo[:, 2],
             "max_x": hi[:, 0], "max_y": hi[:, 1], "max_z": hi[:, 2],
         }

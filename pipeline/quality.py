@@ -35,7 +35,8 @@ class PartWindow:
     """One part's points (sorted along the longest extent) and what the passes found."""
 
     name: str
-    points: np.ndarray          # (n, 3) float64, band centroids in sorted order
+    points: np.ndarray          # (n, 3) float64, band centroids sorted along column 0,
+                                # the longest extent (columns permuted)
     order: np.ndarray           # (n,) int64, sorted position -> band row
     v_max: float = -1.0
     v_lo: float = 0.0           # lower edge of the counted range
@@ -88,13 +89,16 @@ def check_memory(windows, cfg):
 
 
 def prepare(bands):
-    """Sort each band along its longest extent (tightens the kernels' pruning bounds)."""
+    """Sort each band along its longest extent, made column 0 (tightens the kernels' bounds)."""
     windows = []
     for name, b in bands.items():
         pts = np.column_stack([b["x"], b["y"], b["z"]]).astype(np.float64)
         axis = int(np.argmax(np.ptp(pts, axis=0)))
         order = np.argsort(pts[:, axis], kind="stable")
-        windows.append(PartWindow(name, np.ascontiguousarray(pts[order]), order))
+        # the sorted axis becomes column 0 (both measures are symmetric in the axes),
+        # where the kernels stop their loops at contacts too far apart for the window
+        cols = [axis] + [c for c in range(3) if c != axis]
+        windows.append(PartWindow(name, np.ascontiguousarray(pts[order][:, cols]), order))
     return windows
 
 

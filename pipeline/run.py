@@ -51,7 +51,7 @@ def run(parts_dir, out, cfg, log=print):
     manifest = store.Manifest(out)
 
     t = time.perf_counter()
-    loaded = [parts.load(f, cfg["mesh"]["units"]) for f in files]
+    loaded = [parts.load(f, cfg) for f in files]
     names = [p.name for p in loaded]
     store.write_table(parts.table(loaded), out / "parts.parquet")
     seconds["parts"] = time.perf_counter() - t
