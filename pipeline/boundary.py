@@ -6,6 +6,10 @@ neighbours is a boundary triangle (layer 1); every triangle reached from one in 
 boundary and along every inner one (holes, a door's window opening).
 
 An edge shared by three or more triangles (a T-junction) counts as interior here.
+
+Forbidden zones (``boundary.forbidden``: boxes or spheres in part coordinates that
+clamps may not touch, the paper's optional manual step) remove the band triangles whose
+centroid lies inside them, after the layers are found.
 """
 import numpy as np
 import scipy.sparse as sp
@@ -78,8 +82,29 @@ def layers(faces, m):
     return layer
 
 
-def band(part, m):
+def forbidden_mask(points, zones):
+    """Points inside any zone (see :func:`pipeline.config._zones` for the format).
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    zones : list of dict
+    """
+    inside = np.zeros(len(points), dtype=bool)
+    for z in zones:
+        if "box" in z:
+            lo, hi = np.asarray(z["box"], dtype=np.float64)
+            inside |= np.all((points >= lo) & (points <= hi), axis=1)
+        else:
+            c = np.asarray(z["sphere"][:3], dtype=np.float64)
+            inside |= np.linalg.norm(points - c, axis=1) <= float(z["sphere"][3])
+    return inside
+
+
+def band(part, m, zones=()):
     """The boundary band of a part, as columns of the boundary table.
+
+    ``zones`` are the forbidden zones that apply to this part.
 
     Raises
     ------
@@ -98,8 +123,11 @@ def band(part, m):
             f"{part.path}: the mesh is closed (no boundary edge), so it has no boundary band; "
             "a sheet part must be an open surface"
         )
+    if zones:
+        keep &= ~forbidden_mask(centroids, zones)
     if keep.sum() < 3:
-        raise InputError(f"{part.path}: fewer than 3 boundary triangles of non-zero area")
+        raise InputError(f"{part.path}: fewer than 3 boundary triangles of non-zero area"
+                         + (" outside its forbidden zones" if zones else ""))
     face = np.flatnonzero(keep)
     return {
         "part": [part.name] * len(face),

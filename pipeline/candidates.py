@@ -48,7 +48,7 @@ def build(w, band, summary, cfg):
     -------
     candidates, views : pyarrow.Table
     """
-    keep = quality.in_window(w.values, summary)
+    keep = quality.in_window(w.values, summary, w.name)
     values = w.values[keep]
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]

@@ -13,7 +13,7 @@ from .errors import InputError
 
 DEFAULTS = {
     "mesh": {"units": "mm", "edge_length": 10.0, "thin_ratio": 0.05, "cad_timeout_s": 300.0},
-    "boundary": {"layers": 5},
+    "boundary": {"layers": 5, "forbidden": []},
     "quality": {
         "measure": "trace",
         "beta": 200000,
@@ -90,9 +90,37 @@ def load(path=None, overrides=()):
         section, name = key.split(".", 1)
         if section not in cfg or name not in cfg[section]:
             raise InputError(f"--set {item}: unknown key {key}")
+        if isinstance(DEFAULTS[section][name], list):
+            raise InputError(f"--set {item}: {key} is a list of tables; set it in a config file")
         cfg[section][name] = _coerce(text, DEFAULTS[section][name], key)
     validate(cfg)
     return cfg
+
+
+def _zones(zones):
+    """Forbidden zones: ``{"part": name or "*", "box": [[x0,y0,z0], [x1,y1,z1]]}`` or
+    ``{"part": ..., "sphere": [x, y, z, r]}``, in mm, part coordinates."""
+    if not isinstance(zones, list):
+        raise InputError("config boundary.forbidden: expected a list of [[boundary.forbidden]] tables")
+    for i, z in enumerate(zones):
+        where = f"config boundary.forbidden[{i}]"
+        if not isinstance(z, dict) or not isinstance(z.get("part"), str) or not z["part"]:
+            raise InputError(f"{where}: expected a table with part = \"name\" (or \"*\" for every part)")
+        shapes = [k for k in ("box", "sphere") if k in z]
+        extra = set(z) - {"part", "box", "sphere"}
+        if len(shapes) != 1 or extra:
+            raise InputError(f"{where}: expected exactly one of box = [[x0,y0,z0],[x1,y1,z1]] or "
+                             f"sphere = [x,y,z,r]" + (f"; unknown keys {sorted(extra)}" if extra else ""))
+        v = z[shapes[0]]
+        try:
+            arr = [[float(c) for c in row] for row in v] if shapes[0] == "box" else [float(c) for c in v]
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: {shapes[0]} must hold numbers") from None
+        if shapes[0] == "box":
+            if len(arr) != 2 or any(len(r) != 3 for r in arr) or any(a > b for a, b in zip(*arr)):
+                raise InputError(f"{where}: box must be [[x0,y0,z0],[x1,y1,z1]] with x0 <= x1, y0 <= y1, z0 <= z1")
+        elif len(arr) != 4 or not arr[3] > 0:
+            raise InputError(f"{where}: sphere must be [x, y, z, r] with r > 0")
 
 
 def validate(cfg):
@@ -113,6 +141,7 @@ def validate(cfg):
     number("mesh", "thin_ratio", 0, lo_open=True, hi=1.0)
     number("mesh", "cad_timeout_s", 0, lo_open=True)
     number("boundary", "layers", 1)
+    _zones(cfg["boundary"]["forbidden"])
     if cfg["quality"]["measure"] not in MEASURES:
         raise InputError(f"config quality.measure = {cfg['quality']['measure']!r}: expected 'paper' or 'trace'")
     number("quality", "beta", 1)

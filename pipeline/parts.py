@@ -153,6 +153,26 @@ def load(path, cfg=None):
                 mesher, sheet.topology(faces))
 
 
+def scale_outliers(parts, factor=300.0):
+    """Parts whose size is off from the family's by about 1000x (a units mistake).
+
+    Returns
+    -------
+    list of (name, size_mm, ratio)
+        Parts whose bounding-box diagonal is ``>= factor`` times, or ``<= 1 / factor`` of,
+        the median diagonal of the family.
+    """
+    if len(parts) < 2:
+        return []
+    size = np.array([float(np.linalg.norm(np.ptp(p.vertices, axis=0))) for p in parts])
+    med = float(np.median(size))
+    if med <= 0:
+        return []
+    ratio = size / med
+    return [(p.name, float(d), float(r)) for p, d, r in zip(parts, size, ratio)
+            if r >= factor or r <= 1.0 / factor]
+
+
 def table(parts):
     """The parts table: one row per part."""
     import pyarrow as pa

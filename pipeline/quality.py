@@ -191,7 +191,13 @@ def histogram_table(windows, cfg, v_max, sample_bins=100):
 
 
 def window(bands, cfg, rng, log=print):
-    """Run the passes; return the windows and the summary (V_max, Q_max, Q_min)."""
+    """Run the passes; return the windows and the summary (V_max, Q_max, Q_min).
+
+    A part with no grasp in the family window (a part far smaller or coarser than the
+    rest: no triple of its band reaches the family's V range) gets its own window, its
+    own top ``beta`` grasps below its own maximum, recorded in ``summary["own"]``; such
+    grasps can only serve that part, but the part is not left without any.
+    """
     windows = prepare(bands)
     check_memory(windows, cfg)
     part_maxima(windows, cfg, rng)
@@ -206,14 +212,28 @@ def window(bands, cfg, rng, log=print):
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
     summary = {"v_max": v_max, "q_max": v_top / v_max, "q_min": v_min / v_max, "v_hi": v_hi,
-               "v_top": v_top, "v_min": v_min, "key_min": key_min}
+               "v_top": v_top, "v_min": v_min, "key_min": key_min, "own": {}}
+    for w in windows:
+        if in_window(w.values, summary).any():
+            continue
+        own_hi = w.v_max * (1 + TIE)
+        count_window(w, cfg, own_hi)
+        fill(w, cfg, own_hi)
+        w.v_hi_used = own_hi
+        summary["own"][w.name] = {"v_top": w.v_max, "key_min": w.key_min_part,
+                                  "q_min": w.v_min_part / v_max, "q_max": w.v_max / v_max}
+        log(f"quality: WARNING part {w.name}: no grasp in the family window "
+            f"[{summary['q_min']:.4g}, {summary['q_max']:.4g}]; it gets its own window "
+            f"[{w.v_min_part / v_max:.4g}, {w.v_max / v_max:.4g}] and only grasps of its own can serve it")
     return windows, summary
 
 
-def in_window(values, summary):
-    """Mask of the values inside the window [Q_min, Q_max] (tie keys, see :data:`TIE`)."""
-    keys = tie_key(values, summary["v_top"])
-    return (keys >= summary["key_min"]) & (keys <= tie_key(summary["v_top"], summary["v_top"]))
+def in_window(values, summary, part=None):
+    """Mask of the values inside the window [Q_min, Q_max] (tie keys, see :data:`TIE`):
+    the family's, or ``part``'s own when it has one."""
+    win = summary.get("own", {}).get(part, summary)
+    keys = tie_key(values, win["v_top"])
+    return (keys >= win["key_min"]) & (keys <= tie_key(win["v_top"], win["v_top"]))
 
 
 def window_table(windows, summary):
@@ -228,5 +248,8 @@ def window_table(windows, summary):
         "q_min": [summary["q_min"]] * len(windows),
         "q_max": [summary["q_max"]] * len(windows),
         "v_max": [v_max] * len(windows),
-        "candidates": [int(in_window(w.values, summary).sum()) for w in windows],
+        "window": ["own" if w.name in summary.get("own", {}) else "family" for w in windows],
+        "window_q_min": [summary.get("own", {}).get(w.name, summary)["q_min"] for w in windows],
+        "window_q_max": [summary.get("own", {}).get(w.name, summary)["q_max"] for w in windows],
+        "candidates": [int(in_window(w.values, summary, w.name).sum()) for w in windows],
     }

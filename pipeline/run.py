@@ -4,6 +4,7 @@
 
     out/parts.parquet                        one row per part
     out/boundary/part=<name>/data.parquet    boundary band triangles
+    out/figures/boundary/<name>.png          the band of each part, drawn (Fig. 6)
     out/quality/histogram.parquet            VBQM histogram (exact on the window region)
     out/quality/window.parquet               V_max, Q_max, Q_min, per-part figures
     out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
@@ -29,7 +30,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import boundary, candidates, config, cover, design, matches, parts, quality, sql, store
+from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, sql, store
 from .errors import InputError
 
 
@@ -56,12 +57,38 @@ def run(parts_dir, out, cfg, log=print):
     store.write_table(parts.table(loaded), out / "parts.parquet")
     seconds["parts"] = time.perf_counter() - t
     log(f"parts: {len(loaded)} parts from {parts_dir}")
+    warnings = []
+
+    def warn(message):
+        warnings.append(message)
+        log("WARNING " + message)
+
+    for p in loaded:
+        if p.kind != "open surface":
+            log(f"parts: part {p.name}: {p.kind}, thickness {p.thickness_mm:.2f} mm (2V/A), "
+                f"{p.source_triangles} -> {len(p.faces)} triangles")
+    for name, size, ratio in parts.scale_outliers(loaded):
+        warn(f"part {name}: its size ({size:.4g} mm across) is {ratio:.3g} x the family median; "
+             "check its units (mesh.units for mesh files, the file's own units for CAD)")
 
     t = time.perf_counter()
-    bands = {p.name: boundary.band(p, cfg["boundary"]["layers"]) for p in loaded}
+    zones = cfg["boundary"]["forbidden"]
+    for z in zones:
+        if z["part"] != "*" and z["part"] not in names:
+            warn(f"forbidden zone for part {z['part']!r}: no such part in {parts_dir}")
+    bands = {}
+    for p in loaded:
+        mine = [z for z in zones if z["part"] in ("*", p.name)]
+        bands[p.name] = boundary.band(p, cfg["boundary"]["layers"], mine)
+        if mine:
+            log(f"boundary: part {p.name}: {len(boundary.band(p, cfg['boundary']['layers'])['face']) - len(bands[p.name]['face'])} "
+                f"band triangles inside {len(mine)} forbidden zone(s) removed")
     k_boundary = _key([p.sha256 for p in loaded], names, cfg["mesh"], cfg["boundary"])
-    if not manifest.done("boundary", k_boundary):
+    if not manifest.done("boundary", k_boundary) or not all(
+            figures.boundary_path(out, p.name).exists() for p in loaded):
         store.write_partitioned({n: pa.table(b) for n, b in bands.items()}, out / "boundary")
+        for p in loaded:
+            figures.boundary_band(p, bands[p.name], figures.boundary_path(out, p.name))
         manifest.record("boundary", k_boundary)
     seconds["boundary"] = time.perf_counter() - t
     for n, b in bands.items():
@@ -145,12 +172,14 @@ def run(parts_dir, out, cfg, log=print):
         "grasps_common_to_all": chosen["n_common"],
         "uncovered": chosen["uncovered"],
         "verified_placements": checked,
-        "window": {"q_min": summary["q_min"], "q_max": summary["q_max"], "v_max": summary["v_max"]},
+        "window": {"q_min": summary["q_min"], "q_max": summary["q_max"], "v_max": summary["v_max"],
+                   "own": summary.get("own", {})},
         "candidates": counts,
         "boundary_triangles": {n: len(b["face"]) for n, b in bands.items()},
         "seconds": seconds,
         "peak_rss_gib": peak_rss_gib(),
         "config_digest": config.digest(cfg),
+        "warnings": warnings,
     }
     store.write_text(json.dumps(result, indent=2), out / "run.json")
     return result
