@@ -38,8 +38,9 @@ def boundary_band(part, band, path):
 
     uv = _principal_frame(part.vertices)
     tri = uv[part.faces]
-    face = np.asarray(band["face"])
-    layer = np.asarray(band["layer"])
+    draw = np.argsort(-np.asarray(band["layer"]), kind="stable")   # layer 1 drawn last, on top
+    face = np.asarray(band["face"])[draw]
+    layer = np.asarray(band["layer"])[draw]
     m = int(layer.max()) if len(layer) else 1
     cmap = plt.get_cmap("inferno")
     colours = cmap(0.15 + 0.6 * (layer - 1) / max(m - 1, 1))
