@@ -9,7 +9,9 @@ CONFIG ?= configs/default.toml
 OUT    ?= runs/$(notdir $(abspath $(PARTS)))
 ARGS   ?=
 
-.PHONY: run test bench venv example clean
+RUN    ?= runs/plates
+
+.PHONY: run test bench venv example clean sql
 
 venv: $(VENV)/.installed
 
@@ -28,6 +30,9 @@ run: venv
 
 test: venv
 	$(PY) -m pytest -q tests
+
+sql: venv
+	@$(PY) -m pipeline sql "$(RUN)"
 
 bench: venv
 	$(PY) bench/bench_doors4.py

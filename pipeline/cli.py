@@ -1,4 +1,5 @@
-"""Command line: ``python -m pipeline run DIR [--config FILE] [--out DIR] [--set k=v ...]``.
+"""Command line: ``python -m pipeline run DIR [--config FILE] [--out DIR] [--set k=v ...]``,
+``python -m pipeline sql RUN`` (read-only SQL over a run), ``python -m pipeline example DIR``.
 
 Exit status: 0 a verified design; 2 bad input (one line naming the file and the
 problem); 3 the run completed but no set of grasps serves every part; 4 a design failed
@@ -16,7 +17,7 @@ def _parser():
     p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="design a common gripper for a folder of part meshes")
-    r.add_argument("parts", help="folder of part meshes (STL, OBJ, PLY, OFF)")
+    r.add_argument("parts", help="folder of parts (STL, OBJ, PLY, OFF, STEP, IGES)")
     r.add_argument("--config", default=None, help="TOML config (default: built-in defaults)")
     r.add_argument("--out", default=None, help="run folder (default: runs/<parts folder name>)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -24,6 +25,8 @@ def _parser():
     r.add_argument("--quiet", action="store_true", help="print only the result")
     e = sub.add_parser("example", help="write the built-in example family of parts")
     e.add_argument("folder")
+    q = sub.add_parser("sql", help="read-only SQL over a run folder (stdin script or a prompt)")
+    q.add_argument("run", help="a run folder (the --out of a run)")
     return p
 
 
@@ -56,6 +59,13 @@ def main(argv=None):
         for path in examples.write_family(args.folder):
             print(path)
         return 0
+    if args.command == "sql":
+        from . import session
+        try:
+            return session.main(args.run)
+        except InputError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     from . import config, run
     log = (lambda *a, **k: None) if args.quiet else (
         lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True))

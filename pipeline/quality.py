@@ -248,7 +248,7 @@ def window_table(windows, summary):
         "q_min": [summary["q_min"]] * len(windows),
         "q_max": [summary["q_max"]] * len(windows),
         "v_max": [v_max] * len(windows),
-        "window": ["own" if w.name in summary.get("own", {}) else "family" for w in windows],
+        "window_source": ["own" if w.name in summary.get("own", {}) else "family" for w in windows],
         "window_q_min": [summary.get("own", {}).get(w.name, summary)["q_min"] for w in windows],
         "window_q_max": [summary.get("own", {}).get(w.name, summary)["q_max"] for w in windows],
         "candidates": [int(in_window(w.values, summary, w.name).sum()) for w in windows],
