@@ -10,8 +10,9 @@ OUT    ?= runs/$(notdir $(abspath $(PARTS)))
 ARGS   ?=
 
 RUN    ?= runs/plates
+ROOT   ?=
 
-.PHONY: run test bench venv example clean sql
+.PHONY: run test bench venv example clean sql nightly
 
 venv: $(VENV)/.installed
 
@@ -30,6 +31,10 @@ run: venv
 
 test: venv
 	$(PY) -m pytest -q tests
+
+nightly: venv
+	@test -n "$(ROOT)" || { echo "usage: make nightly ROOT=folder-of-families [OUT=runs/nightly]"; exit 2; }
+	$(PY) jobs/nightly.py "$(ROOT)" $(if $(filter command line,$(origin OUT)),--out "$(OUT)") $(ARGS)
 
 sql: venv
 	@$(PY) -m pipeline sql "$(RUN)"

@@ -101,16 +101,53 @@ def _read_mesh(path, units):
     return vertices * UNITS[units], faces
 
 
-def _read_cad(path, sha, cfg):
-    key = (str(Path(path).resolve()), sha, json.dumps(cad.settings(cfg), sort_keys=True))
-    if key not in _CAD_CACHE:
-        if len(_CAD_CACHE) > 64:
-            _CAD_CACHE.clear()
-        _CAD_CACHE[key] = cad.mesh(path, cfg)
-    return _CAD_CACHE[key]
+def file_sha256(path):
+    """Content hash of a part file (what a rerun compares)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
-def load(path, cfg=None):
+def _read_cad(path, sha, cfg, cache=None):
+    """The mesher's output for a CAD file: from memory, from ``cache`` (a folder of
+    Parquet tessellations keyed by content hash and mesher settings), or meshed now."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from . import store
+
+    settings = json.dumps(cad.settings(cfg), sort_keys=True)
+    key = (str(Path(path).resolve()), sha, settings)
+    if key in _CAD_CACHE:
+        return _CAD_CACHE[key]
+    tag = hashlib.sha256((sha + settings).encode()).hexdigest()[:16]
+    file = None if cache is None else Path(cache) / f"{store.part_dir(Path(path).stem)[5:]}-{tag}.parquet"
+    if file is not None and file.exists():
+        t = pq.read_table(file)
+        v = np.column_stack([t[c].to_numpy() for c in ("x", "y", "z")])
+        meta = {**json.loads(t.schema.metadata[b"smcog"]), "cached": True}
+        faces = np.arange(len(v), dtype=np.int64).reshape(-1, 3)
+        result = (v, faces, t["surface"].to_numpy()[::3].astype(np.int64), meta)
+    else:
+        result = cad.mesh(path, cfg)
+        if file is not None:
+            v, faces, surface, meta = result
+            corners = v[faces].reshape(-1, 3)
+            table = pa.table({"x": corners[:, 0], "y": corners[:, 1], "z": corners[:, 2],
+                              "surface": np.repeat(surface, 3)})
+            table = table.replace_schema_metadata({"smcog": json.dumps(meta)})
+            for old in Path(cache).glob(f"{store.part_dir(Path(path).stem)[5:]}-*.parquet"):
+                old.unlink(missing_ok=True)
+            store.write_table(table, file)
+    if len(_CAD_CACHE) > 64:
+        _CAD_CACHE.clear()
+    _CAD_CACHE[key] = result
+    return result
+
+
+def load(path, cfg=None, cache=None):
     """Load one part as an open sheet surface in mm.
 
     Parameters
@@ -118,6 +155,8 @@ def load(path, cfg=None):
     path : path of a mesh or CAD file
     cfg : dict, optional
         The run config (``mesh`` section: units, edge_length, thin_ratio...).
+    cache : path, optional
+        Folder of CAD tessellations (a rerun does not mesh an unchanged file again).
 
     Raises
     ------
@@ -135,7 +174,7 @@ def load(path, cfg=None):
     sha = hashlib.sha256(data).hexdigest()
     surface, mesher = None, {}
     if path.suffix.lower() in cad.CAD_SUFFIXES:
-        vertices, faces, surface, mesher = _read_cad(path, sha, cfg)
+        vertices, faces, surface, mesher = _read_cad(path, sha, cfg, cache)
         units = mesher["declared_units"] or "mm"
     else:
         units = cfg["mesh"]["units"]

@@ -50,9 +50,16 @@ def run(parts_dir, out, cfg, log=print):
     files = parts.discover(parts_dir)
     out.mkdir(parents=True, exist_ok=True)
     manifest = store.Manifest(out)
+    # the whole family: every part's name and content, and the config
+    k_family = _key([(f.stem, parts.file_sha256(f)) for f in files], config.digest(cfg))
+    if manifest.done("complete", k_family) and (out / "run.json").exists() and (out / "design.json").exists():
+        result = json.loads((out / "run.json").read_text())
+        result["unchanged"] = True
+        log(f"run: nothing changed in {parts_dir} since the last complete run; read back")
+        return result
 
     t = time.perf_counter()
-    loaded = [parts.load(f, cfg) for f in files]
+    loaded = [parts.load(f, cfg, cache=out / "meshes") for f in files]
     names = [p.name for p in loaded]
     store.write_table(parts.table(loaded), out / "parts.parquet")
     seconds["parts"] = time.perf_counter() - t
@@ -182,6 +189,8 @@ def run(parts_dir, out, cfg, log=print):
         "warnings": warnings,
     }
     store.write_text(json.dumps(result, indent=2), out / "run.json")
+    manifest.record("complete", k_family)
+    result["unchanged"] = False
     return result
 
 

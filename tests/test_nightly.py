@@ -1,0 +1,56 @@
+"""The nightly batch over a folder of families: incremental, isolated failures, summary."""
+import json
+import shutil
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+
+from pipeline import config, examples, run
+
+ROOT = run.Path(__file__).resolve().parent.parent
+FAST = ["--set", "quality.beta=20000"]
+sys.path.insert(0, str(ROOT / "jobs"))
+import nightly  # noqa: E402
+
+
+def _design(out):
+    doc = json.loads((out / "design.json").read_text())
+    return [(sorted(g["parts"]), g["quality"], {n: p["faces"] for n, p in g["placements"].items()})
+            for g in doc["grasps"]]
+
+
+def test_nightly_incremental_and_isolated(tmp_path):
+    root, out = tmp_path / "families", tmp_path / "out"
+    examples.write_family(root / "plates", ["plate_hole", "plate_diagonal"])
+    broken = root / "broken"
+    examples.write_family(broken, ["plate_hole"])
+    (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
+
+    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 1
+    rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
+    assert rows["plates"]["status"] == "designed" and rows["plates"]["grasps"] == 1
+    assert rows["broken"]["status"] == "failed" and "cracked.stl" in rows["broken"]["error"]
+
+    # nothing changed: the family is read back, no stage output is rewritten
+    stamp = {p: p.stat().st_mtime_ns for p in (out / "plates").rglob("*.parquet")}
+    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 1
+    rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
+    assert rows["plates"]["status"] == "unchanged"
+    assert {p: p.stat().st_mtime_ns for p in (out / "plates").rglob("*.parquet")} == stamp
+
+    # a part added: the same design as a fresh run over the three parts
+    examples.write_family(root / "plates", ["plate_frame"])
+    shutil.rmtree(broken)
+    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 0
+    rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
+    assert list(rows) == ["plates"] and rows["plates"]["parts"] == 3
+    cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])
+    run.run(root / "plates", tmp_path / "fresh", cfg, log=lambda m: None)
+    assert _design(out / "plates") == _design(tmp_path / "fresh")
+    assert sorted(_design(out / "plates")[0][0]) == sorted(examples.SHAPES)
+
+
+def test_make_nightly_needs_root():
+    proc = subprocess.run(["make", "--no-print-directory", "nightly"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode != 0 and "usage: make nightly ROOT=" in proc.stdout
