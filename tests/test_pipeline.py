@@ -95,7 +95,7 @@ def test_bad_input(example_family, tmp_path, capsys):
     assert code == 2 and "nope" in err and "not found" in err
     (tmp_path / "empty").mkdir()
     code, err = _cli(capsys, tmp_path / "empty")
-    assert code == 2 and "no part meshes" in err
+    assert code == 2 and "no part files" in err
     one = tmp_path / "one"
     one.mkdir()
     shutil.copy(example_family / "plate_hole.stl", one)
