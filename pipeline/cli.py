@@ -2,8 +2,9 @@
 ``python -m pipeline sql RUN`` (read-only SQL over a run), ``python -m pipeline example DIR``.
 
 Exit status: 0 a verified design; 2 bad input (one line naming the file and the
-problem); 3 the run completed but no set of grasps serves every part; 4 a design failed
-its verification.
+problem; also a run folder another run holds); 3 the run completed but no set of grasps
+serves every part; 4 a design failed its verification; 5 an output could not be written
+(disk full, permissions).
 """
 import argparse
 import sys
@@ -79,5 +80,10 @@ def main(argv=None):
     except VerificationError as e:
         print(f"verification failed: {e}", file=sys.stderr)
         return 4
+    except OSError as e:   # disk full, a folder made read-only mid-run: finished stages stay
+        where = e.filename or args.out or "the run folder"
+        print(f"error: cannot write {where}: {e.strerror or e}; the stages already complete "
+              "are kept and a rerun continues from them", file=sys.stderr)
+        return 5
     print(describe(result, out))
     return 0 if result["grasps"] else 3

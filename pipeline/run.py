@@ -18,8 +18,10 @@
 A stage already recorded in the manifest with the same input key is read back, not
 recomputed, so a killed run picks up where it stopped.
 """
+import fcntl
 import hashlib
 import json
+import os
 import resource
 import shutil
 import time
@@ -43,12 +45,40 @@ def peak_rss_gib():
 
 
 def run(parts_dir, out, cfg, log=print):
-    """Run every stage; return the run summary (also written to ``out/run.json``)."""
+    """Run every stage; return the run summary (also written to ``out/run.json``).
+
+    The run folder is locked for the whole run: a second run on it refuses to start.
+
+    Raises
+    ------
+    InputError
+        Bad input, a run folder that cannot be written, or one another run holds.
+    """
     out = Path(out)
+    files = parts.discover(parts_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = open(out / ".lock", "a+")
+    except OSError as e:
+        raise InputError(f"{out}: cannot write the run folder: {e.strerror or e}") from None
+    with lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.seek(0)
+            holder = lock.read().strip() or "another process"
+            raise InputError(f"{out}: another run is using this run folder (pid {holder}); "
+                             "wait for it to finish or give another --out") from None
+        lock.seek(0)
+        lock.truncate()
+        lock.write(str(os.getpid()))
+        lock.flush()
+        return _run(parts_dir, files, out, cfg, log)
+
+
+def _run(parts_dir, files, out, cfg, log):
     t_all = time.perf_counter()
     seconds = {}
-    files = parts.discover(parts_dir)
-    out.mkdir(parents=True, exist_ok=True)
     manifest = store.Manifest(out)
     # the whole family: every part's name and content, and the config
     k_family = _key([(f.stem, parts.file_sha256(f)) for f in files], config.digest(cfg))

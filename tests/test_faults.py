@@ -1,0 +1,105 @@
+"""Faults: a killed run resumes to the same design, a held run folder is refused, and a
+full disk or an unwritable folder gives a clear error without corrupting anything."""
+import fcntl
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import config, run
+
+ROOT = run.Path(__file__).resolve().parent.parent
+FAST = ["--set", "quality.beta=20000"]
+
+
+def _cli(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "pipeline", "run", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _design(out):
+    doc = json.loads((out / "design.json").read_text())
+    return [(sorted(g["parts"]), g["quality"], {n: p["faces"] for n, p in g["placements"].items()},
+             g["contacts"]) for g in doc["grasps"]]
+
+
+@pytest.fixture(scope="module")
+def reference(example_family, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference")
+    cfg = config.load(None, ["quality.beta=20000"])
+    run.run(example_family, out, cfg, log=lambda m: None)
+    return _design(out)
+
+
+@pytest.mark.parametrize("marker", ["quality: part", "candidates: part", "matches: cell ranks 1-1",
+                                    "matches: open probes go on"])
+def test_killed_run_resumes_to_the_same_design(example_family, reference, tmp_path, marker):
+    out = tmp_path / "r"
+    proc = _cli(example_family, "--out", out, *FAST)
+    seen = False
+    for line in proc.stderr:
+        if marker in line:
+            proc.send_signal(signal.SIGKILL)
+            seen = True
+            break
+    proc.wait(timeout=300)
+    assert seen, f"the run never logged {marker!r}"
+    assert proc.returncode == -signal.SIGKILL
+    # whatever the kill left is either complete or invisible: every Parquet file reads
+    for f in out.rglob("*.parquet"):
+        pq.read_metadata(f)
+    again = _cli(example_family, "--out", out, *FAST)
+    _, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err
+    assert _design(out) == reference
+
+
+def test_second_run_on_a_held_folder_refuses(example_family, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    with open(out / ".lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        lock.write("4242")
+        lock.flush()
+        proc = _cli(example_family, "--out", out, "--quiet", *FAST)
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2
+    assert "another run is using this run folder" in err and "4242" in err
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
+def test_unwritable_run_folder(example_family, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    proc = _cli(example_family, "--out", blocker / "r", "--quiet", *FAST)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "cannot write the run folder" in err and "file/r" in err
+
+
+def _small_disk():
+    # every file the child writes may grow to 64 KiB, like a nearly full disk
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+
+def test_disk_full_keeps_what_is_complete(example_family, reference, tmp_path):
+    out = tmp_path / "r"
+    proc = _cli(example_family, "--out", out, "--quiet", *FAST, preexec_fn=_small_disk)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 5, err
+    assert "cannot write" in err and "rerun continues" in err
+    assert not list(out.rglob("*.tmp")), "no temporary file is left behind"
+    for f in out.rglob("*.parquet"):
+        pq.read_metadata(f)
+    stages = json.loads((out / "manifest.json").read_text())["stages"]
+    assert "matches" not in stages and "complete" not in stages
+    again = _cli(example_family, "--out", out, "--quiet", *FAST)
+    _, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err
+    assert _design(out) == reference
+    assert os.path.exists(out / "design.json")
