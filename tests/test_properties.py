@@ -1,0 +1,113 @@
+"""Property-based tests (hypothesis): the feature map, the join and the cover."""
+import math
+from itertools import combinations
+
+import numpy as np
+import pyarrow as pa
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from pipeline import config, cover, features, matches, sql, store
+from pipeline.candidates import _feature_columns, bin_width
+
+from test_matches import brute_force
+
+finite = st.floats(-500, 500, allow_nan=False, allow_infinity=False)
+
+
+def _rotation(v):
+    q, _ = np.linalg.qr(np.asarray(v, dtype=np.float64).reshape(3, 3) + 3 * np.eye(3))
+    return q * np.sign(np.linalg.det(q))
+
+
+def _well_shaped(p):
+    a, b, c = (np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1]))
+    s = sorted([a, b, c])
+    area = np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0])) / 2
+    # a real grasp: sides of at least 1 mm, not near-collinear, no two sides within 1e-6
+    return s[0] > 1.0 and area > 0.05 * s[2] ** 2 and s[1] - s[0] > 1e-6 * s[2] and s[2] - s[1] > 1e-6 * s[2]
+
+
+@settings(max_examples=200, deadline=None)
+@given(pts=st.lists(finite, min_size=9, max_size=9), nrm=st.lists(st.floats(-1, 1), min_size=9, max_size=9),
+       rot=st.lists(st.floats(-1, 1), min_size=9, max_size=9), shift=st.lists(finite, min_size=3, max_size=3),
+       perm=st.permutations([0, 1, 2]), flips=st.lists(st.sampled_from([-1.0, 1.0]), min_size=3, max_size=3))
+def test_features_invariant_under_rigid_motion_relabelling_and_axis_sign(pts, nrm, rot, shift, perm, flips):
+    p = np.array(pts, dtype=np.float64).reshape(3, 3)
+    n = np.array(nrm, dtype=np.float64).reshape(3, 3)
+    assume(_well_shaped(p) and (np.linalg.norm(n, axis=1) >= 0.1).all())
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    r, t = _rotation(rot), np.array(shift)
+    faces = np.array([5, 9, 2], dtype=np.int64)
+    tri = np.array([[0, 1, 2]], dtype=np.int64)
+    _, s0, a0 = features.canonical(p, n, faces, tri)
+    q = (p @ r.T + t)[perm]
+    m = (n @ r.T)[perm] * np.array(flips)[:, None]
+    _, s1, a1 = features.canonical(q, m, faces[perm], tri)
+    assert np.allclose(s0, s1, rtol=1e-9, atol=1e-9)
+    # angles: compare the axis directions they encode (azimuth is undefined at the pole)
+    def axes(a):
+        pol, az = np.radians(a[0, 0::2]), np.radians(a[0, 1::2])
+        return np.stack([np.sin(pol) * np.cos(az), np.sin(pol) * np.sin(az), np.cos(pol)], axis=1)
+    assert np.allclose(axes(a0), axes(a1), atol=1e-7)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), per_part=st.integers(5, 60), n_parts=st.integers(2, 3),
+       layout=st.sampled_from([(1, 4, 0), (1, 4, 1), (1, 1, 64), (2, 3, 2)]))
+def test_join_equals_brute_force_on_random_sets(tmp_path_factory, seed, per_part, n_parts, layout):
+    from test_matches import _family
+
+    rng = np.random.default_rng(seed)
+    cpr, sub_bins, cell_rounds = layout
+    cfg = config.load(None, [f"matches.cells_per_range={cpr}", f"matches.sub_bins={sub_bins}",
+                             f"matches.cell_rounds={cell_rounds}"])
+    tol = cfg["matches"]["distance_tolerance"]
+    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
+    h = bin_width(cfg)
+    tables, grasps = {}, {}
+    for name, (pts, nrm) in _family(rng, n_parts=n_parts, per_part=per_part).items():
+        c = len(pts) // 3
+        triples = np.arange(3 * c).reshape(c, 3)
+        order, sides, angles = features.canonical(pts, nrm, np.arange(3 * c), triples)
+        q = np.sort(rng.uniform(0.5, 1.0, c).round(2))[::-1]
+        vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
+        cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
+        cols.update(_feature_columns(vs, va, h))
+        tables[name] = pa.table(cols)
+        for i in range(c):
+            grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
+    folder = tmp_path_factory.mktemp("features")
+    store.write_partitioned(tables, folder / "features")
+    con = sql.connect()
+    matches.join(con, store.glob(folder / "features"), cfg, log=lambda m: None)
+    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
+        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
+    want = brute_force(grasps, tol, cos_cone)
+    assert set(got) == set(want)
+    for key, (cand, q) in want.items():
+        assert got[key][0] == cand and abs(got[key][1] - q) < 1e-12
+
+
+@settings(max_examples=300, deadline=None)
+@given(n_parts=st.integers(1, 6), data=st.data())
+def test_cover_is_minimum_and_correct(n_parts, data):
+    parts = [f"p{i}" for i in range(n_parts)]
+    sets = data.draw(st.lists(st.fixed_dictionaries({
+        "parts": st.sets(st.sampled_from(parts), min_size=1).map(lambda s: tuple(sorted(s))),
+        "worst_q": st.floats(0, 1)}), min_size=1, max_size=8))
+    got = cover.minimum_cover(sets, parts)
+    best = None
+    for k in range(1, len(sets) + 1):
+        for combo in combinations(sets, k):
+            if set().union(*(s["parts"] for s in combo)) == set(parts):
+                score = min(s["worst_q"] for s in combo)
+                best = max(best or (k, score), (k, score), key=lambda b: b[1])
+        if best:
+            break
+    if best is None:
+        assert got is None
+    else:
+        assert got is not None and len(got) == best[0]
+        assert set().union(*(s["parts"] for s in got)) == set(parts)
+        assert min(s["worst_q"] for s in got) == best[1]
