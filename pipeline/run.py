@@ -81,7 +81,12 @@ def _run(parts_dir, files, out, cfg, log):
     seconds = {}
     manifest = store.Manifest(out)
     # the whole family: every part's name and content, and the config
-    k_family = _key([(f.stem, parts.file_sha256(f)) for f in files], config.digest(cfg))
+    shas = [parts.file_sha256(f) for f in files]
+    for i, sha in enumerate(shas):
+        if sha in shas[:i]:
+            raise InputError(f"{files[i]}: the same part as {files[shas.index(sha)]} (identical "
+                             "content under two names); remove one")
+    k_family = _key([(f.stem, sha) for f, sha in zip(files, shas)], config.digest(cfg))
     if manifest.done("complete", k_family) and (out / "run.json").exists() and (out / "design.json").exists():
         result = json.loads((out / "run.json").read_text())
         result["unchanged"] = True

@@ -1,0 +1,82 @@
+"""Hostile part names: quotes, SQL fragments, spaces, unicode, leading dashes, dots.
+They are only names: the run works, outputs stay inside the run folder, and the SQL
+session treats them as data."""
+import io
+import json
+import shutil
+
+import pyarrow.parquet as pq
+
+from pipeline import cli, session
+
+NAMES = ["x'); drop table candidates; --", "-rf plate", "ünï cödé plate", "..dots..plate"]
+
+
+def test_hostile_names(example_family, tmp_path, capsys):
+    family = tmp_path / "family"
+    family.mkdir()
+    for src, name in zip(sorted(example_family.iterdir()), NAMES):
+        shutil.copy(src, family / f"{name}.stl")
+    out = tmp_path / "run"
+    code = cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"])
+    assert code == 0, capsys.readouterr().err
+    names = NAMES[: len(list(example_family.iterdir()))]
+    doc = json.loads((out / "design.json").read_text())
+    assert sorted(doc["grasps"][0]["parts"]) == sorted(names)
+    assert sorted(pq.read_table(out / "parts.parquet")["part"].to_pylist()) == sorted(names)
+    # every output lies inside the run folder, one partition folder per part
+    for f in tmp_path.rglob("*"):
+        if f.is_file() and not f.is_relative_to(family):
+            assert f.resolve().is_relative_to(out.resolve()), f
+    parts_dirs = sorted(p.name for p in (out / "candidates").iterdir())
+    assert len(parts_dirs) == len(names) and all("/" not in d for d in parts_dirs)
+    # the SQL session: names are data, the candidates table is still there
+    con, _ = session.connect(out)
+    buf = io.StringIO()
+    session.execute(con, "select part, count(*) from candidates group by part order by part;", buf)
+    assert "drop table candidates" in buf.getvalue()
+    assert con.execute("select count(*) from candidates where part = $1", [NAMES[0]]).fetchone()[0] > 0
+
+
+def _bad(tmp_path, example_family, name, data):
+    family = tmp_path / "bad"
+    shutil.copytree(example_family, family)
+    (family / name).write_bytes(data)
+    return family
+
+
+def _off(vertices, faces):
+    lines = ["OFF", f"{len(vertices)} {len(faces)} 0"] + [" ".join(map(str, v)) for v in vertices]
+    return ("\n".join(lines + [f"3 {a} {b} {c}" for a, b, c in faces]) + "\n").encode()
+
+
+import pytest  # noqa: E402
+
+CASES = {
+    "nan coordinates": ("nan.off", _off([[0, 0, 0], [1, 0, float("nan")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
+    "infinite coordinates": ("inf.off", _off([[0, 0, 0], [1, 0, float("inf")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
+    "a single triangle": ("one.off", _off([[0, 0, 0], [100, 0, 0], [0, 100, 0]], [[0, 1, 2]]), "fewer than 3 boundary triangles"),
+    "a vertex that does not exist": ("ghost.off", _off([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 7]]), "notexist"),
+    "truncated PLY": ("cut.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n", "cut.ply"),
+    "empty STEP": ("void.step", b"", "empty file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_part_file(example_family, tmp_path, capsys, case):
+    name, data, message = CASES[case]
+    family = _bad(tmp_path, example_family, name, data)
+    code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and name in err, err
+    if message != "notexist":
+        assert message in err, err
+
+
+def test_same_part_twice(example_family, tmp_path, capsys):
+    family = tmp_path / "twice"
+    shutil.copytree(example_family, family)
+    shutil.copy(family / "plate_hole.stl", family / "plate_hole copy.stl")
+    code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "plate_hole copy.stl" in err and "same part as" in err
