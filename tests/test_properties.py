@@ -4,7 +4,7 @@ from itertools import combinations
 
 import numpy as np
 import pyarrow as pa
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from pipeline import config, cover, features, matches, sql, store
@@ -32,6 +32,10 @@ def _well_shaped(p):
 @given(pts=st.lists(finite, min_size=9, max_size=9), nrm=st.lists(st.floats(-1, 1), min_size=9, max_size=9),
        rot=st.lists(st.floats(-1, 1), min_size=9, max_size=9), shift=st.lists(finite, min_size=3, max_size=3),
        perm=st.permutations([0, 1, 2]), flips=st.lists(st.sampled_from([-1.0, 1.0]), min_size=3, max_size=3))
+# found by hypothesis: an axis exactly in the grasp plane, whose sign rotation noise decides
+@example(pts=[0.0, 0.0, 0.0, 0.0, 0.0, 23.0, 90.0, 0.0, 111.0], nrm=[1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0],
+         rot=[0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0], shift=[0.0, 0.0, 15.0], perm=[2, 0, 1],
+         flips=[1.0, 1.0, 1.0])
 def test_features_invariant_under_rigid_motion_relabelling_and_axis_sign(pts, nrm, rot, shift, perm, flips):
     p = np.array(pts, dtype=np.float64).reshape(3, 3)
     n = np.array(nrm, dtype=np.float64).reshape(3, 3)
@@ -49,7 +53,12 @@ def test_features_invariant_under_rigid_motion_relabelling_and_axis_sign(pts, nr
     def axes(a):
         pol, az = np.radians(a[0, 0::2]), np.radians(a[0, 1::2])
         return np.stack([np.sin(pol) * np.cos(az), np.sin(pol) * np.sin(az), np.cos(pol)], axis=1)
-    assert np.allclose(axes(a0), axes(a1), atol=1e-7)
+    # an axis is a line (its sign is meaningless): exactly in the grasp plane (polar 90)
+    # either direction may come out, and the join's cone test uses |cos| for that reason
+    dots = np.abs(np.einsum("ij,ij->i", axes(a0), axes(a1)))
+    assert (dots > 1 - 1e-9).all()
+    inside = np.abs(a0[0, 0::2] - 90.0) > 1e-6
+    assert np.allclose(axes(a0)[inside], axes(a1)[inside], atol=1e-7)
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
