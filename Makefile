@@ -12,7 +12,7 @@ ARGS   ?=
 RUN    ?= runs/plates
 ROOT   ?=
 
-.PHONY: run test bench venv example clean sql nightly
+.PHONY: run test bench venv example clean sql nightly browser
 
 venv: $(VENV)/.installed
 
@@ -29,7 +29,12 @@ run: venv
 	@if [ "$(PARTS)" = "$(EXAMPLE)" ]; then $(MAKE) --no-print-directory example; fi
 	$(PY) -m pipeline run "$(PARTS)" --config "$(CONFIG)" --out "$(OUT)" $(ARGS)
 
-test: venv
+# the report test opens the HTML in Debian's chromium; installed here where apt-get can
+browser:
+	@command -v chromium >/dev/null 2>&1 || { (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y -qq chromium) >/dev/null 2>&1 || echo "note: chromium not installed; the browser test will skip"; }
+
+test: venv browser
 	$(PY) -m pytest -q tests
 
 nightly: venv

@@ -5,6 +5,7 @@
     out/parts.parquet                        one row per part
     out/boundary/part=<name>/data.parquet    boundary band triangles
     out/figures/boundary/<name>.png          the band of each part, drawn (Fig. 6)
+    out/report.html                          the self-contained report (Figs. 6-8, design table)
     out/quality/histogram.parquet            VBQM histogram (exact on the window region)
     out/quality/window.parquet               V_max, Q_max, Q_min, per-part figures
     out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
@@ -32,7 +33,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, sql, store
+from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, report, sql, store
 from .errors import InputError
 
 
@@ -224,6 +225,9 @@ def _run(parts_dir, files, out, cfg, log):
         "warnings": warnings,
     }
     store.write_text(json.dumps(result, indent=2), out / "run.json")
+    t = time.perf_counter()
+    report.write(out, loaded, result, doc)
+    log(f"report: {out / 'report.html'} ({time.perf_counter() - t:.1f} s)")
     manifest.record("complete", k_family)
     result["unchanged"] = False
     return result

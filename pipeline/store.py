@@ -16,6 +16,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def part_dir(name):
     """The hive partition folder name of a part (any characters, confined to one folder)."""
     return "part=" + urllib.parse.quote(name, safe="")
@@ -26,6 +30,7 @@ def _tmp_path(path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)      # mkstemp makes 0600; outputs get the usual mode
     return Path(tmp)
 
 
@@ -36,6 +41,18 @@ def write_table(table, path):
     tmp = _tmp_path(path)
     try:
         pq.write_table(table, tmp, compression="zstd")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return Path(path)
+
+
+def write_bytes(data, path):
+    """Write bytes to a file atomically."""
+    tmp = _tmp_path(path)
+    try:
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -1,0 +1,275 @@
+"""The run report: one self-contained HTML page (``report.html``, opens offline) and its
+PNG figures, for a tooling engineer to inspect a design.
+
+* Fig. 6: the boundary band of every part (:mod:`pipeline.figures`);
+* Fig. 7: the VBQM distribution of every part with the search window;
+* Fig. 8: every chosen grasp in 3D on every part it serves: clamp positions and axes;
+* the design table: contacts and axes in the gripper frame, and per part and clamp the
+  distance error, the axis angle, the approach direction (in the gripper frame: the way
+  the clamp slides onto the sheet edge, the outward in-plane normal of the nearest
+  boundary edge) and whether that clamp needs a rotary degree of freedom (its approach
+  directions over the parts spread by more than ``ROTARY_DEG``; the paper's observation
+  when contacts sit on the outer boundary of one part and an inner one of another).
+
+Figures are embedded as data URIs: the page needs no network and no other file.
+"""
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import figures, sheet, store
+
+ROTARY_DEG = 30.0
+
+
+def approach_directions(part, points, normals):
+    """Outward in-plane direction from each contact to its nearest boundary edge.
+
+    Parameters
+    ----------
+    part : pipeline.parts.Part
+    points, normals : (3, 3) float64
+        Contacts and unit normals, part frame.
+
+    Returns
+    -------
+    (3, 3) float64
+        Unit directions (zero rows when the part has no boundary).
+    """
+    edge_id, count = sheet.edges(part.faces)
+    pairs = part.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
+    ends = pairs[first][count == 1]
+    out = np.zeros((len(points), 3))
+    if len(ends) == 0:
+        return out
+    a, b = part.vertices[ends[:, 0]], part.vertices[ends[:, 1]]
+    ab = b - a
+    for k, (p, n) in enumerate(zip(points, normals)):
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        near = a + t[:, None] * ab
+        d = near[np.argmin(np.linalg.norm(near - p, axis=1))] - p
+        d = d - np.dot(d, n) * n                                   # in the sheet's plane
+        if np.linalg.norm(d) > 1e-12:
+            out[k] = d / np.linalg.norm(d)
+    return out
+
+
+def _angle(u, v):
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(u, v))))))
+
+
+def clamp_table(doc, loaded):
+    """Rows of the design table: one per grasp, part and clamp, with approach directions."""
+    rows = []
+    for gi, g in enumerate(doc["grasps"]):
+        approach = {}
+        for name, pl in g["placements"].items():
+            r = np.array(pl["transform"])[:3, :3]
+            d = approach_directions(loaded[name], np.array(pl["points"]), np.array(pl["normals"]))
+            approach[name] = d @ r.T
+        for k in range(3):
+            dirs = [approach[n][k] for n in approach if np.linalg.norm(approach[n][k]) > 0]
+            spread = max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0)
+            for name, pl in g["placements"].items():
+                rows.append({
+                    "grasp": gi, "clamp": k, "part": name,
+                    "contact": g["contacts"][k], "axis": g["axes"][k],
+                    "distance_error": pl["distance_error"][k], "axis_angle_deg": pl["axis_angle_deg"][k],
+                    "approach": approach[name][k].tolist(), "approach_spread_deg": spread,
+                    "rotary_dof": spread > ROTARY_DEG,
+                })
+    return rows
+
+
+def quality_figure(name, hist, window, path):
+    """Fig. 7 for one part: sampled distribution, exact counts on the top, the window."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    exact = hist["exact"].astype(bool)
+    s = {c: v[~exact] for c, v in hist.items()}
+    e = {c: v[exact] for c, v in hist.items()}
+    if len(s["count"]):
+        ax.bar(s["q_lo"], np.maximum(s["count"], 0.5), width=s["q_hi"] - s["q_lo"], align="edge",
+               color="#9db4cf", label="all valid grasps (sampled)")
+    if len(e["count"]):
+        ax.step(e["q_lo"], np.maximum(e["count"], 0.5), where="post", color="#b2182b", lw=0.8,
+                label="counted exactly (top range)")
+    ax.axvspan(window["window_q_min"], window["window_q_max"], color="#f4a582", alpha=0.5,
+               label=f"window [{window['window_q_min']:.4g}, {window['window_q_max']:.4g}]")
+    ax.set_yscale("log")
+    ax.set_xlabel("Q = V / V_max")
+    ax.set_ylabel("grasps per bin")
+    ax.set_title(f"{name}: VBQM distribution ({window['candidates']:,} candidates in the window)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def grasp_figure(part, pl, gi, path):
+    """Fig. 8 for one grasp on one part: the sheet in 3D, clamp positions and axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(6.5, 5))
+    ax = fig.add_subplot(projection="3d")
+    tri = part.vertices[part.faces]
+    step = max(1, len(tri) // 6000)                 # keep the drawing light on big sheets
+    ax.add_collection3d(Poly3DCollection(tri[::step], facecolors="#cccccc", edgecolors="none", alpha=0.35))
+    pts, nrm = np.array(pl["points"]), np.array(pl["normals"])
+    size = float(np.ptp(part.vertices, axis=0).max())
+    colours = ["#d62728", "#1f77b4", "#2ca02c"]
+    for k in range(3):
+        ax.scatter(*pts[k], color=colours[k], s=40, depthshade=False, label=f"clamp {k}")
+        a, b = pts[k] - 0.08 * size * nrm[k], pts[k] + 0.08 * size * nrm[k]
+        ax.plot(*zip(a, b), color=colours[k], lw=2)
+    lo, hi = part.vertices.min(0), part.vertices.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_title(f"grasp {gi} on {part.name}", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _save(fig, path):
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=80, format="png")
+    plt.close(fig)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    store.write_bytes(buf.getvalue(), path)
+
+
+def _img(path, alt):
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
+    return html.escape(str(v))
+
+
+def _table(rows, columns):
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = "".join("<tr>" + "".join(f"<td>{_fmt(r[c])}</td>" for c in columns) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+CHECK = """<script>
+// self-check for headless browsers: every figure decoded, no script error
+window.addEventListener("error", function () {
+  document.body.dataset.errors = String(Number(document.body.dataset.errors || 0) + 1); });
+window.addEventListener("load", function () {
+  var imgs = Array.from(document.images);
+  document.body.dataset.images = String(imgs.length);
+  document.body.dataset.loaded = String(imgs.filter(function (i) {
+    return i.complete && i.naturalWidth > 0; }).length);
+  document.body.dataset.errors = document.body.dataset.errors || "0"; });
+</script>"""
+
+STYLE = """<style>
+body { font: 14px/1.4 sans-serif; margin: 1.5em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 12px; }
+th, td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
+th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
+img { max-width: 100%; margin: 0.3em 0; } .warn { color: #b2182b; }
+section { border-top: 1px solid #ddd; margin-top: 1.5em; }
+</style>"""
+
+
+def write(out, loaded, result, doc):
+    """Write ``out/report.html`` and the Fig. 7 and Fig. 8 PNGs; return the report path.
+
+    Parameters
+    ----------
+    out : Path
+        The run folder (its Parquet tables and boundary figures are read).
+    loaded : list of pipeline.parts.Part
+    result : dict
+        The run summary.
+    doc : dict
+        The design document.
+    """
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    by_name = {p.name: p for p in loaded}
+    table = pq.read_table(out / "quality" / "histogram.parquet")
+    hist = {c: table[c].to_numpy(zero_copy_only=False) for c in table.column_names}
+    window = {r["part"]: r for r in pq.read_table(out / "quality" / "window.parquet").to_pylist()}
+    parts_rows = pq.read_table(out / "parts.parquet").to_pylist()
+    sections = []
+    title = ("common grasp for all parts" if result["common"] else
+             f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
+    warn = "".join(f'<p class="warn">warning: {html.escape(w)}</p>' for w in result.get("warnings", []))
+    sections.append(f"<h1>smcog run: {html.escape(title)}</h1>{warn}"
+                    f"<p>{len(loaded)} parts; window Q_min = {result['window']['q_min']:.4g}, "
+                    f"Q_max = {result['window']['q_max']:.4g}; {result['verified_placements']} placements "
+                    f"verified; {result['seconds']['total']:.1f} s.</p>")
+    sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
+        "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
+        "nonmanifold_edges", "components", "units"]) + "</section>")
+    rows = clamp_table(doc, by_name) if doc["grasps"] else []
+    if doc["grasps"]:
+        html_g = []
+        for gi, g in enumerate(doc["grasps"]):
+            mine = [r for r in rows if r["grasp"] == gi]
+            contacts = [{"clamp": k, "contact (mm)": g["contacts"][k], "axis": g["axes"][k],
+                         "approach spread (deg)": next(r["approach_spread_deg"] for r in mine if r["clamp"] == k),
+                         "rotary DoF needed": next(r["rotary_dof"] for r in mine if r["clamp"] == k)}
+                        for k in range(3)]
+            html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
+                          + _table(contacts, list(contacts[0])) + _table(mine, [
+                              "part", "clamp", "distance_error", "axis_angle_deg", "approach", "approach_spread_deg",
+                              "rotary_dof"]))
+            for name, pl in g["placements"].items():
+                path = out / "figures" / "grasps" / f"{gi}-{store.part_dir(name)[5:]}.png"
+                grasp_figure(by_name[name], pl, gi, path)
+                html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
+        sections.append("<section><h2>Design (gripper frame, mm)</h2>"
+                        "<p>Approach: the direction, in the gripper frame, from which each clamp slides "
+                        f"onto the sheet edge on that part. A clamp whose approach directions spread by more "
+                        f"than {ROTARY_DEG:.0f} deg over the parts needs a rotary degree of freedom.</p>"
+                        + "".join(html_g) + "</section>")
+    fig6, fig7 = [], []
+    for p in loaded:
+        b = figures.boundary_path(out, p.name)
+        if b.exists():
+            fig6.append(f"<h4>{html.escape(p.name)}</h4>" + _img(b, f"boundary band of {p.name}"))
+        if p.name in window:
+            path = out / "figures" / "quality" / f"{store.part_dir(p.name)[5:]}.png"
+            mine = hist["part"] == p.name
+            quality_figure(p.name, {c: v[mine] for c, v in hist.items()}, window[p.name], path)
+            fig7.append(f"<h4>{html.escape(p.name)}</h4>" + _img(path, f"VBQM distribution of {p.name}"))
+    sections.append("<section><h2>Boundary bands (Fig. 6)</h2>" + "".join(fig6) + "</section>")
+    sections.append("<section><h2>VBQM distributions and the window (Fig. 7)</h2>" + "".join(fig7) + "</section>")
+    sections.append("<section><h2>Window per part</h2>" + _table(list(window.values()), [
+        "part", "boundary_triangles", "q_max_part", "q_min_part", "window_source", "candidates"]) + "</section>")
+    page = ("<!doctype html><html><head><meta charset=\"utf-8\"><title>smcog report</title>" + STYLE
+            + "</head><body>" + "".join(sections) + CHECK + "</body></html>")
+    store.write_text(page, out / "report.html")
+    store.write_text(json.dumps(rows, indent=1), out / "figures" / "clamps.json")
+    return out / "report.html"
+
