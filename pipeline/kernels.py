@@ -231,12 +231,12 @@ def max_pass(points, spacing, height_ratio, measure, seed):
     return row_max.max()
 
 
-@njit(parallel=True, cache=True, fastmath=True)
-def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
+def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, progress=None, chunks=16):
     """Count every valid triple with measure in [v_lo, v_hi] into per-row bins.
 
     Bin ``b`` holds values in ``[v_lo + b w, v_lo + (b + 1) w)`` with
-    ``w = (v_hi - v_lo) / nbins``; ``v_hi`` itself falls in the last bin.
+    ``w = (v_hi - v_lo) / nbins``; ``v_hi`` itself falls in the last bin. The rows run
+    in ``chunks`` parallel calls; after each, ``progress(rows_done, rows)`` is called.
 
     Returns
     -------
@@ -244,13 +244,26 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
         ``hist[i, b]`` counts valid triples i < j < k in bin ``b``.
     """
     n = points.shape[0]
+    hist = np.zeros((n, nbins), dtype=np.uint32)
+    pairs = (n + 1) // 2
+    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    for t0, t1 in zip(edges[:-1], edges[1:]):
+        _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
+        if progress is not None:
+            progress(min(n, 2 * int(t1)), n)
+    return hist
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
+    """:func:`histogram_pass` on row pairs ``t0 <= t < t1`` (rows t and n-1-t), into ``hist``."""
+    n = points.shape[0]
     x = np.ascontiguousarray(points[:, 0])
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = _suffix_boxes(x, y, z)
     blo, bhi = _block_boxes(x, y, z)
     nb = blo.shape[0]
-    hist = np.zeros((n, nbins), dtype=np.uint32)
     scale = nbins / (v_hi - v_lo)
     cut = v_lo * (1.0 - SLACK)
     spacing2 = spacing * spacing
@@ -259,7 +272,7 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
     # v_hi (var_x >= dx^2 / 6): with points sorted by x the loops stop there
     top = v_hi * (1.0 + SLACK)
     reach2 = 6.0 * top if _is_sorted(x) else np.inf
-    for t in prange((n + 1) // 2):
+    for t in prange(t0, t1):
         for side in range(2):
             i = _row_of(np.int64(t), side, np.int64(n))
             if i < 0:
@@ -288,7 +301,6 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins):
                             continue
                         b = min(np.int64((v - v_lo) * scale), nbins - 1)
                         hist[i, b] += 1
-    return hist
 
 
 @njit(parallel=True, cache=True, fastmath=True)

@@ -79,7 +79,9 @@ def join(con, features_glob, cfg, log=print):
         hits = con.execute("select count(*) from hits").fetchone()[0]
         stats.append({"level": level, "ranks": (lo, hi), "open": open_probes, "hits": hits,
                       "seconds": time.perf_counter() - t})
-        log(f"matches: {level} ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched")
+        dt = stats[-1]["seconds"]
+        log(f"matches: {level} ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched "
+            f"({dt:.1f} s, {open_probes / max(dt, 1e-9):,.0f} probes/s)")
         lo, width = hi + 1, width * 2
     sql.materialise(con, "matches", "matches")
     return stats

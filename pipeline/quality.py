@@ -13,6 +13,7 @@ the whole distribution (the paper's Fig. 7) comes from a uniform random sample o
 triples and is marked ``exact = false`` in the histogram table.
 """
 from dataclasses import dataclass, field
+import time
 from math import comb
 
 import numpy as np
@@ -130,7 +131,8 @@ def count_window(w, cfg, v_hi, progress=None):
         rank = int(factor * beta / total * len(w.sample)) if total else 0
         v_lo = float(below[rank]) if rank < len(below) else 0.0
         v_lo = min(v_lo, v_hi * 0.999999)
-        hist = kernels.histogram_pass(w.points, spacing, height, measure, v_lo, v_hi, nbins)
+        hist = kernels.histogram_pass(w.points, spacing, height, measure, v_lo, v_hi, nbins,
+                                      progress=progress)
         counted = int(hist.sum(dtype=np.int64))
         if counted > beta or v_lo == 0.0:
             break
@@ -190,6 +192,23 @@ def histogram_table(windows, cfg, v_max, sample_bins=100):
     return rows
 
 
+class Progress:
+    """Rows done, rate and ETA of one pass, logged at most every ``every`` seconds."""
+
+    def __init__(self, log, what, every=2.0):
+        self.log, self.what, self.every = log, what, every
+        self.t0 = self.last = time.perf_counter()
+
+    def __call__(self, done, total):
+        now = time.perf_counter()
+        if now - self.last < self.every and done < total:
+            return
+        self.last = now
+        rate = done / max(now - self.t0, 1e-9)
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        self.log(f"{self.what}: rows {done:,}/{total:,} ({rate:,.0f} rows/s, ETA {eta:.0f} s)")
+
+
 def window(bands, cfg, rng, log=print):
     """Run the passes; return the windows and the summary (V_max, Q_max, Q_min).
 
@@ -206,7 +225,7 @@ def window(bands, cfg, rng, log=print):
     v_hi = v_top * (1 + TIE)      # a part maximum a hair below another's is the same grasp
     for w in windows:
         log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
-        count_window(w, cfg, v_hi)
+        count_window(w, cfg, v_hi, Progress(log, f"quality: part {w.name}: counting"))
         fill(w, cfg, v_hi)
         w.v_hi_used = v_hi
     key_min = max(w.key_min_part for w in windows)
@@ -217,7 +236,7 @@ def window(bands, cfg, rng, log=print):
         if in_window(w.values, summary).any():
             continue
         own_hi = w.v_max * (1 + TIE)
-        count_window(w, cfg, own_hi)
+        count_window(w, cfg, own_hi, Progress(log, f"quality: part {w.name}: counting its own window"))
         fill(w, cfg, own_hi)
         w.v_hi_used = own_hi
         summary["own"][w.name] = {"v_top": w.v_max, "key_min": w.key_min_part,

@@ -52,3 +52,22 @@ def test_window_is_exact(measure):
     for name, count in zip(table["part"], table["candidates"]):
         v = values[name]
         assert count == ((v >= max(thresholds)) & (v <= v_hi)).sum()
+
+
+def test_histogram_in_chunks_reports_progress_and_counts_the_same():
+    from pipeline import kernels, quality
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 300, size=(120, 3))
+    pts = pts[np.argsort(pts[:, 0])]
+    whole = kernels.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64, chunks=1)
+    calls, lines = [], []
+    chunked = kernels.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64,
+                                     progress=lambda d, n: calls.append((d, n)), chunks=7)
+    assert np.array_equal(whole, chunked) and whole.sum() > 0
+    assert len(calls) == 7 and calls[-1] == (120, 120)
+    assert all(a[0] < b[0] for a, b in zip(calls, calls[1:]))
+    p = quality.Progress(lines.append, "quality: part x: counting", every=0.0)
+    for d, n in calls:
+        p(d, n)
+    assert "rows 120/120" in lines[-1] and "rows/s, ETA" in lines[-1]
