@@ -6,7 +6,8 @@ Vertices are merged by position (STL stores every triangle's corners separately)
 triangles that share an edge are adjacent, and faces of a CAD model that share an edge
 are stitched. A closed mesh is a solid: a thin one is reduced to its larger skin
 (:mod:`pipeline.sheet`), a thick one is refused. A face id is the triangle's index in
-the part's sheet (the file's triangle order, or the mesher's, less any rim triangles).
+the part's sheet (the file's triangle order, or the mesher's, less any rim triangles and
+any degenerate or duplicate triangles, which are dropped and counted).
 """
 import hashlib
 import json
@@ -181,15 +182,30 @@ def load(path, cfg=None, cache=None):
         vertices, faces = _read_mesh(path, units)
     vertices, faces = merge_vertices(vertices, faces)
     source_triangles = len(faces)
+    # triangles with no surface: a repeated corner or zero area (degenerate), or the same
+    # three corners as an earlier one (duplicate); they are dropped and counted
+    tri = vertices[faces]
+    size = float(np.ptp(vertices, axis=0).max()) or 1.0
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+    degenerate = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    degenerate |= area <= 1e-12 * size * size
+    duplicate = np.ones(len(faces), dtype=bool)
+    duplicate[np.unique(np.sort(faces, axis=1), axis=0, return_index=True)[1]] = False
+    duplicate &= ~degenerate
+    drop = degenerate | duplicate
+    if drop.all():
+        raise InputError(f"{path}: every triangle has zero area; there is no surface")
+    faces = faces[~drop]
+    if surface is not None:
+        surface = surface[~drop]
+    repaired = {"degenerate_triangles": int(degenerate.sum()), "duplicate_triangles": int(duplicate.sum())}
     kind, thickness = "open surface", float("nan")
-    good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    if good.any() and sheet.topology(faces[good])["boundary_edges"] == 0:
-        faces, _, info = sheet.reduce_solid(vertices, faces[good], cfg, str(path),
-                                            None if surface is None else surface[good])
+    if sheet.topology(faces)["boundary_edges"] == 0:
+        faces, _, info = sheet.reduce_solid(vertices, faces, cfg, str(path), surface)
         kind, thickness = info["sheet"], info["thickness_mm"]
         mesher = {**mesher, "skin_depth_mm": info["skin_depth_mm"]}
     return Part(path.stem, path, sha, vertices, faces, units, kind, thickness, source_triangles,
-                mesher, sheet.topology(faces))
+                mesher, {**sheet.topology(faces), **repaired})
 
 
 def scale_outliers(parts, factor=300.0):
@@ -231,6 +247,8 @@ def table(parts):
             "boundary_edges": np.array([p.topology.get("boundary_edges", 0) for p in parts], dtype=np.int64),
             "nonmanifold_edges": np.array([p.topology.get("nonmanifold_edges", 0) for p in parts], dtype=np.int64),
             "boundary_loops": np.array([p.topology.get("boundary_loops", 0) for p in parts], dtype=np.int64),
+            "degenerate_triangles": np.array([p.topology.get("degenerate_triangles", 0) for p in parts], dtype=np.int64),
+            "duplicate_triangles": np.array([p.topology.get("duplicate_triangles", 0) for p in parts], dtype=np.int64),
             "components": np.array([p.topology.get("components", 0) for p in parts], dtype=np.int64),
             "mesher": [p.mesher.get("mesher") for p in parts],
             "mesher_settings": [json.dumps({k: v for k, v in p.mesher.items()

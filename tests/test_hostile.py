@@ -80,3 +80,45 @@ def test_same_part_twice(example_family, tmp_path, capsys):
     code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and "plate_hole copy.stl" in err and "same part as" in err
+
+
+def test_repairable_mesh_faults(example_family, tmp_path):
+    """Zero-area and duplicate triangles, unmerged vertices, mixed winding and 1e9 mm
+    coordinates in one part: dropped, merged or harmless, and the common grasp is found."""
+    import numpy as np
+    import trimesh
+
+    family = tmp_path / "family"
+    shutil.copytree(example_family, family)
+    src = trimesh.load(family / "plate_hole.stl", process=False)     # STL: every corner its own vertex
+    (family / "plate_hole.stl").unlink()
+    v = np.asarray(src.vertices, dtype=np.float64) + 1e9               # far from the origin
+    f = np.asarray(src.faces).copy()
+    rng = np.random.default_rng(2)
+    flip = rng.random(len(f)) < 0.5
+    f[flip] = f[flip][:, ::-1]                                         # inconsistent winding
+    f = np.vstack([f, f[:7][:, [1, 2, 0]], [[f[0, 0], f[0, 1], f[0, 1]]]])   # 7 duplicates, 1 degenerate
+    lines = ["OFF", f"{len(v)} {len(f)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
+    lines += [f"3 {a} {b} {c}" for a, b, c in f]
+    (family / "plate_hole.off").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    result = json.loads((out / "run.json").read_text())
+    assert result["common"]
+    assert any("dropped 1 zero-area and 7 duplicate triangles" in w for w in result["warnings"])
+    row = {r["part"]: r for r in pq.read_table(out / "parts.parquet").to_pylist()}["plate_hole"]
+    assert row["degenerate_triangles"] == 1 and row["duplicate_triangles"] == 7
+    assert row["boundary_loops"] == 2          # outline and hole: the vertices were merged
+
+
+def test_part_smaller_than_the_clamp_spacing(example_family, tmp_path, capsys):
+    import trimesh
+
+    family = tmp_path / "family"
+    shutil.copytree(example_family, family)
+    small = trimesh.load(family / "plate_hole.stl", process=False)
+    small.vertices = small.vertices * 0.05                             # 20 x 15 mm
+    small.export(family / "tiny.stl")
+    code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "tiny" in err and "min_clamp_spacing" in err
