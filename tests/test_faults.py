@@ -36,8 +36,8 @@ def reference(example_family, tmp_path_factory):
     return _design(out)
 
 
-@pytest.mark.parametrize("marker", ["quality: part", "candidates: part", "matches: cell ranks 1-1",
-                                    "matches: open probes go on"])
+@pytest.mark.parametrize("marker", ["boundary: part", "quality: part", "candidates: part",
+                                    "matches: cell ranks 1-1", "matches: open probes go on", "report:"])
 def test_killed_run_resumes_to_the_same_design(example_family, reference, tmp_path, marker):
     out = tmp_path / "r"
     proc = _cli(example_family, "--out", out, *FAST)
