@@ -97,17 +97,20 @@ def quality_figure(name, hist, window, path):
     exact = hist["exact"].astype(bool)
     s = {c: v[~exact] for c, v in hist.items()}
     e = {c: v[exact] for c, v in hist.items()}
+    # densities (grasps per unit Q): the sampled and the exact bins differ in width
     if len(s["count"]):
-        ax.bar(s["q_lo"], np.maximum(s["count"], 0.5), width=s["q_hi"] - s["q_lo"], align="edge",
+        w = s["q_hi"] - s["q_lo"]
+        ax.bar(s["q_lo"], np.where(s["count"] > 0, s["count"] / w, np.nan), width=w, align="edge",
                color="#9db4cf", label="all valid grasps (sampled)")
     if len(e["count"]):
-        ax.step(e["q_lo"], np.maximum(e["count"], 0.5), where="post", color="#b2182b", lw=0.8,
-                label="counted exactly (top range)")
+        w = e["q_hi"] - e["q_lo"]
+        ax.step(e["q_lo"], np.where(e["count"] > 0, e["count"] / w, np.nan), where="post", color="#b2182b",
+                lw=0.8, label="counted exactly (top range)")
     ax.axvspan(window["window_q_min"], window["window_q_max"], color="#f4a582", alpha=0.5,
                label=f"window [{window['window_q_min']:.4g}, {window['window_q_max']:.4g}]")
     ax.set_yscale("log")
     ax.set_xlabel("Q = V / V_max")
-    ax.set_ylabel("grasps per bin")
+    ax.set_ylabel("grasps per unit Q")
     ax.set_title(f"{name}: VBQM distribution ({window['candidates']:,} candidates in the window)", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
