@@ -5,8 +5,6 @@ second view shows the bends and flanges edge-on): every triangle of the sheet in
 grey, the band coloured by layer (layer 1, the boundary triangles, darkest). Files are
 written atomically, like every other output.
 """
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -58,18 +56,12 @@ def boundary_band(part, band, path):
                for k in range(1, m + 1)]
     axes[1].legend(handles, [f"layer {k}" for k in range(1, m + 1)], fontsize=7, loc="upper right")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=90)
-        os.replace(tmp, path)
+        with store.atomic(path) as tmp:
+            fig.savefig(tmp, dpi=90, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return Path(path)
 
 
 def boundary_path(out, name):

@@ -5,6 +5,7 @@ recorded in ``manifest.json`` (also replaced atomically) with the key of its inp
 A stage whose recorded key matches is complete; anything else is recomputed, so a run
 killed half-way picks up at the first incomplete stage and never reads a partial file.
 """
+import contextlib
 import json
 import os
 import shutil
@@ -25,51 +26,42 @@ def part_dir(name):
     return "part=" + urllib.parse.quote(name, safe="")
 
 
-def _tmp_path(path):
+@contextlib.contextmanager
+def atomic(path):
+    """Yield a temporary path beside ``path``; on success rename it into place, else remove it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
     os.close(fd)
+    tmp = Path(tmp)
     os.chmod(tmp, 0o666 & ~_UMASK)      # mkstemp makes 0600; outputs get the usual mode
-    return Path(tmp)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_table(table, path):
     """Write a pyarrow Table (or dict of columns) to Parquet at ``path`` atomically."""
     if not isinstance(table, pa.Table):
         table = pa.table(table)
-    tmp = _tmp_path(path)
-    try:
+    with atomic(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return Path(path)
 
 
 def write_bytes(data, path):
     """Write bytes to a file atomically."""
-    tmp = _tmp_path(path)
-    try:
+    with atomic(path) as tmp:
         tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return Path(path)
 
 
 def write_text(text, path):
     """Write a text file atomically."""
-    tmp = _tmp_path(path)
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return Path(path)
+    return write_bytes(text.encode(), path)
 
 
 def write_partitioned(tables, folder, compression="zstd"):
