@@ -121,6 +121,13 @@ def _pair_lower(x, y, z, i, j, lo, hi, r, measure):
     return np.sqrt(bx * bx + by * by + bz * bz)
 
 
+@njit(cache=True, inline="always", fastmath=True)
+def _outside(x, y, z, i, j, lo, hi, r, measure, cut, top):
+    """Every triple (i, j, k) with k in box ``lo[r], hi[r]`` is below ``cut`` or above ``top``."""
+    return (_pair_bound(x, y, z, i, j, lo, hi, r, measure) < cut
+            or _pair_lower(x, y, z, i, j, lo, hi, r, measure) > top)
+
+
 @njit(cache=True)
 def _is_sorted(x):
     for k in range(1, x.shape[0]):
@@ -283,17 +290,13 @@ def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, h
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
-                if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
-                    continue
-                if _pair_lower(x, y, z, i, j, lo, hi, j, measure) > top:
+                if _outside(x, y, z, i, j, lo, hi, j, measure, cut, top):
                     continue
                 for kb in range((j + 1) // BLOCK, nb):
                     k0 = max(j + 1, kb * BLOCK)
                     if (x[k0] - x[i]) * (x[k0] - x[i]) > reach2:
                         break
-                    if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
-                        continue
-                    if _pair_lower(x, y, z, i, j, blo, bhi, kb, measure) > top:
+                    if _outside(x, y, z, i, j, blo, bhi, kb, measure, cut, top):
                         continue
                     for k in range(k0, min(n, kb * BLOCK + BLOCK)):
                         v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
@@ -357,9 +360,7 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                 ax, ay, az = _pair(x, y, z, i, j)
                 if ax + ay + az < spacing2:
                     continue
-                if _pair_bound(x, y, z, i, j, lo, hi, j, measure) < cut:
-                    continue
-                if _pair_lower(x, y, z, i, j, lo, hi, j, measure) > top:
+                if _outside(x, y, z, i, j, lo, hi, j, measure, cut, top):
                     continue
                 for kb in range((j + 1) // BLOCK, nb):
                     k0 = max(j + 1, kb * BLOCK)
@@ -367,9 +368,7 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                         break
                     if w >= end:
                         break
-                    if _pair_bound(x, y, z, i, j, blo, bhi, kb, measure) < cut:
-                        continue
-                    if _pair_lower(x, y, z, i, j, blo, bhi, kb, measure) > top:
+                    if _outside(x, y, z, i, j, blo, bhi, kb, measure, cut, top):
                         continue
                     for k in range(k0, min(n, kb * BLOCK + BLOCK)):
                         v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
