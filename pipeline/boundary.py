@@ -101,10 +101,11 @@ def forbidden_mask(points, zones):
     return inside
 
 
-def band(part, m, zones=()):
+def band(part, m, zones=(), log=None):
     """The boundary band of a part, as columns of the boundary table.
 
-    ``zones`` are the forbidden zones that apply to this part.
+    ``zones`` are the forbidden zones that apply to this part; ``log`` (optional) is told
+    how many band triangles they removed.
 
     Raises
     ------
@@ -124,7 +125,11 @@ def band(part, m, zones=()):
             "a sheet part must be an open surface"
         )
     if zones:
-        keep &= ~forbidden_mask(centroids, zones)
+        inside = keep & forbidden_mask(centroids, zones)
+        keep &= ~inside
+        if log is not None:
+            log(f"boundary: part {part.name}: {int(inside.sum())} band triangles inside "
+                f"{len(zones)} forbidden zone(s) removed")
     if keep.sum() < 3:
         raise InputError(f"{part.path}: fewer than 3 boundary triangles of non-zero area"
                          + (" outside its forbidden zones" if zones else ""))

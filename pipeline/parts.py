@@ -200,12 +200,14 @@ def load(path, cfg=None, cache=None):
         surface = surface[~drop]
     repaired = {"degenerate_triangles": int(degenerate.sum()), "duplicate_triangles": int(duplicate.sum())}
     kind, thickness = "open surface", float("nan")
-    if sheet.topology(faces)["boundary_edges"] == 0:
+    topology = sheet.topology(faces)
+    if topology["boundary_edges"] == 0:
         faces, _, info = sheet.reduce_solid(vertices, faces, cfg, str(path), surface)
         kind, thickness = info["sheet"], info["thickness_mm"]
         mesher = {**mesher, "skin_depth_mm": info["skin_depth_mm"]}
+        topology = sheet.topology(faces)
     return Part(path.stem, path, sha, vertices, faces, units, kind, thickness, source_triangles,
-                mesher, {**sheet.topology(faces), **repaired})
+                mesher, {**topology, **repaired})
 
 
 def scale_outliers(parts, factor=300.0):

@@ -247,10 +247,18 @@ def window(bands, cfg, rng, log=print):
     return windows, summary
 
 
+def part_window(summary, part):
+    """The window that applies to ``part``: its own (see :func:`window`), else the family's.
+
+    Both have ``v_top``, ``key_min``, ``q_min`` and ``q_max``.
+    """
+    return summary.get("own", {}).get(part, summary)
+
+
 def in_window(values, summary, part=None):
     """Mask of the values inside the window [Q_min, Q_max] (tie keys, see :data:`TIE`):
     the family's, or ``part``'s own when it has one."""
-    win = summary.get("own", {}).get(part, summary)
+    win = part_window(summary, part)
     keys = tie_key(values, win["v_top"])
     return (keys >= win["key_min"]) & (keys <= tie_key(win["v_top"], win["v_top"]))
 
@@ -268,7 +276,7 @@ def window_table(windows, summary):
         "q_max": [summary["q_max"]] * len(windows),
         "v_max": [v_max] * len(windows),
         "window_source": ["own" if w.name in summary.get("own", {}) else "family" for w in windows],
-        "window_q_min": [summary.get("own", {}).get(w.name, summary)["q_min"] for w in windows],
-        "window_q_max": [summary.get("own", {}).get(w.name, summary)["q_max"] for w in windows],
+        "window_q_min": [part_window(summary, w.name)["q_min"] for w in windows],
+        "window_q_max": [part_window(summary, w.name)["q_max"] for w in windows],
         "candidates": [int(in_window(w.values, summary, w.name).sum()) for w in windows],
     }

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, report, sql, store
 from .errors import InputError
@@ -127,10 +126,7 @@ def _run(parts_dir, files, out, cfg, log):
     bands = {}
     for p in loaded:
         mine = [z for z in zones if z["part"] in ("*", p.name)]
-        bands[p.name] = boundary.band(p, cfg["boundary"]["layers"], mine)
-        if mine:
-            log(f"boundary: part {p.name}: {len(boundary.band(p, cfg['boundary']['layers'])['face']) - len(bands[p.name]['face'])} "
-                f"band triangles inside {len(mine)} forbidden zone(s) removed")
+        bands[p.name] = boundary.band(p, cfg["boundary"]["layers"], mine, log=log)
     k_boundary = _key([p.sha256 for p in loaded], names, cfg["mesh"], cfg["boundary"])
     if not manifest.done("boundary", k_boundary) or not all(
             figures.boundary_path(out, p.name).exists() for p in loaded):
