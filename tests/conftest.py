@@ -27,3 +27,15 @@ def example_family(tmp_path_factory):
     folder = tmp_path_factory.mktemp("plates")
     examples.write_family(folder)
     return folder
+
+
+@pytest.fixture(scope="session")
+def plates_run(example_family, tmp_path_factory):
+    """A complete run of the example family (default config, beta 2e4), shared by the
+    tests that read a run folder (the SQL session, the report)."""
+    from pipeline import config, run
+
+    out = tmp_path_factory.mktemp("plates_run")
+    cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])
+    run.run(example_family, out, cfg, log=lambda m: None)
+    return out

@@ -86,6 +86,38 @@ def brute_force(grasps, tol, cos_cone):
     return best
 
 
+def join_and_brute_force(family, rng, cfg, folder, q_decimals):
+    """Features of ``family`` (random q, descending in candidate id as pipeline.candidates
+    numbers them; rounding makes ties), the DuckDB join, and the brute force.
+
+    Returns
+    -------
+    got, want : dict of (part, candidate, match_part) -> (match_candidate, match_q)
+    con : the DuckDB connection holding ``matches``
+    """
+    tol = cfg["matches"]["distance_tolerance"]
+    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
+    h = bin_width(cfg)
+    tables, grasps = {}, {}
+    for name, (pts, nrm) in family.items():
+        c = len(pts) // 3
+        triples = np.arange(3 * c).reshape(c, 3)
+        order, sides, angles = features.canonical(pts, nrm, np.arange(3 * c), triples)
+        q = np.sort(rng.uniform(0.5, 1.0, c).round(q_decimals))[::-1]
+        vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
+        cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
+        cols.update(_feature_columns(vs, va, h))
+        tables[name] = pa.table(cols)
+        for i in range(c):
+            grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
+    store.write_partitioned(tables, folder / "features")
+    con = sql.connect()
+    matches.join(con, store.glob(folder / "features"), cfg, log=lambda m: None)
+    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
+        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
+    return got, brute_force(grasps, tol, cos_cone), con
+
+
 @pytest.mark.parametrize("layout", [
     # (cells_per_range, sub_bins, cell_rounds): whole cells only, sub-cells only,
     # the default switch after a few rounds, and finer cells
@@ -96,30 +128,7 @@ def test_join_equals_brute_force(tmp_path, layout):
     cfg = config.load(None, ["matches.distance_tolerance=0.05", "matches.friction=0.7",
                              f"matches.cells_per_range={cpr}", f"matches.sub_bins={sub_bins}",
                              f"matches.cell_rounds={cell_rounds}"])
-    tol = cfg["matches"]["distance_tolerance"]
-    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
-    h = bin_width(cfg)
-    tables, grasps = {}, {}
-    for name, (pts, nrm) in _family(rng).items():
-        c = len(pts) // 3
-        triples = np.arange(3 * c).reshape(c, 3)
-        faces = np.arange(3 * c)
-        order, sides, angles = features.canonical(pts, nrm, faces, triples)
-        # candidate ids run in descending q, as pipeline.candidates numbers them;
-        # ties in q exercise the candidate tie-break
-        q = np.sort(rng.uniform(0.5, 1.0, c).round(3))[::-1]
-        vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
-        cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
-        cols.update(_feature_columns(vs, va, h))
-        tables[name] = pa.table(cols)
-        for i in range(c):
-            grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
-    store.write_partitioned(tables, tmp_path / "features")
-    con = sql.connect()
-    matches.join(con, store.glob(tmp_path / "features"), cfg, log=lambda m: None)
-    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
-        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
-    want = brute_force(grasps, tol, cos_cone)
+    got, want, con = join_and_brute_force(_family(rng), rng, cfg, tmp_path, q_decimals=3)
     assert len(want) > 200, "the family should produce many matches"
     assert set(got) == set(want)
     for key, (cand, q) in want.items():

@@ -1,16 +1,11 @@
 """Property-based tests (hypothesis): the feature map, the join and the cover."""
-import math
-from itertools import combinations
-
 import numpy as np
-import pyarrow as pa
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from pipeline import config, cover, features, matches, sql, store
-from pipeline.candidates import _feature_columns, bin_width
+from pipeline import config, features
 
-from test_matches import brute_force
+from test_cover import check_cover
 
 finite = st.floats(-500, 500, allow_nan=False, allow_infinity=False)
 
@@ -65,34 +60,14 @@ def test_features_invariant_under_rigid_motion_relabelling_and_axis_sign(pts, nr
 @given(seed=st.integers(0, 2**31 - 1), per_part=st.integers(5, 60), n_parts=st.integers(2, 3),
        layout=st.sampled_from([(1, 4, 0), (1, 4, 1), (1, 1, 64), (2, 3, 2)]))
 def test_join_equals_brute_force_on_random_sets(tmp_path_factory, seed, per_part, n_parts, layout):
-    from test_matches import _family
+    from test_matches import _family, join_and_brute_force
 
     rng = np.random.default_rng(seed)
     cpr, sub_bins, cell_rounds = layout
     cfg = config.load(None, [f"matches.cells_per_range={cpr}", f"matches.sub_bins={sub_bins}",
                              f"matches.cell_rounds={cell_rounds}"])
-    tol = cfg["matches"]["distance_tolerance"]
-    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
-    h = bin_width(cfg)
-    tables, grasps = {}, {}
-    for name, (pts, nrm) in _family(rng, n_parts=n_parts, per_part=per_part).items():
-        c = len(pts) // 3
-        triples = np.arange(3 * c).reshape(c, 3)
-        order, sides, angles = features.canonical(pts, nrm, np.arange(3 * c), triples)
-        q = np.sort(rng.uniform(0.5, 1.0, c).round(2))[::-1]
-        vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
-        cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
-        cols.update(_feature_columns(vs, va, h))
-        tables[name] = pa.table(cols)
-        for i in range(c):
-            grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
-    folder = tmp_path_factory.mktemp("features")
-    store.write_partitioned(tables, folder / "features")
-    con = sql.connect()
-    matches.join(con, store.glob(folder / "features"), cfg, log=lambda m: None)
-    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
-        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
-    want = brute_force(grasps, tol, cos_cone)
+    got, want, _ = join_and_brute_force(_family(rng, n_parts=n_parts, per_part=per_part), rng, cfg,
+                                        tmp_path_factory.mktemp("features"), q_decimals=2)
     assert set(got) == set(want)
     for key, (cand, q) in want.items():
         assert got[key][0] == cand and abs(got[key][1] - q) < 1e-12
@@ -105,18 +80,4 @@ def test_cover_is_minimum_and_correct(n_parts, data):
     sets = data.draw(st.lists(st.fixed_dictionaries({
         "parts": st.sets(st.sampled_from(parts), min_size=1).map(lambda s: tuple(sorted(s))),
         "worst_q": st.floats(0, 1)}), min_size=1, max_size=8))
-    got = cover.minimum_cover(sets, parts)
-    best = None
-    for k in range(1, len(sets) + 1):
-        for combo in combinations(sets, k):
-            if set().union(*(s["parts"] for s in combo)) == set(parts):
-                score = min(s["worst_q"] for s in combo)
-                best = max(best or (k, score), (k, score), key=lambda b: b[1])
-        if best:
-            break
-    if best is None:
-        assert got is None
-    else:
-        assert got is not None and len(got) == best[0]
-        assert set().union(*(s["parts"] for s in got)) == set(parts)
-        assert min(s["worst_q"] for s in got) == best[1]
+    check_cover(sets, parts)

@@ -6,9 +6,8 @@ import subprocess
 
 import pytest
 
-from pipeline import config, examples, run
+from pipeline import examples
 
-ROOT = run.Path(__file__).resolve().parent.parent
 
 
 def _chromium():
@@ -19,14 +18,6 @@ def _chromium():
             pytest.fail(msg)
         pytest.skip(msg)
     return path
-
-
-@pytest.fixture(scope="module")
-def plates_run(example_family, tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])
-    run.run(example_family, out, cfg, log=lambda m: None)
-    return out
 
 
 def test_report_is_self_contained(plates_run):

@@ -1,22 +1,13 @@
 """The read-only SQL session over a real run: README's example queries, scripting, refusals."""
 import io
 import subprocess
-import sys
 
 import pytest
 
-from pipeline import config, run, session
+from pipeline import run, session
 from pipeline.errors import InputError
 
 ROOT = run.Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture(scope="module")
-def plates_run(example_family, tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])
-    run.run(example_family, out, cfg, log=lambda m: None)
-    return out
 
 
 def readme_queries():
