@@ -19,9 +19,9 @@ FEATURE_COLUMNS = ["side_0", "side_1", "side_2", "polar_0", "azimuth_0",
 
 
 def bin_width(cfg):
-    """Log-width of a side bin: a candidate's match range split in ``matches.cells_per_range``."""
+    """Log-width of a side bin: a candidate's match range split in ``matches.bins_per_range``."""
     tol = cfg["matches"]["distance_tolerance"]
-    return math.log((1.0 + tol) / (1.0 - tol)) / cfg["matches"]["cells_per_range"]
+    return math.log((1.0 + tol) / (1.0 - tol)) / cfg["matches"]["bins_per_range"]
 
 
 def _feature_columns(sides, angles, h):

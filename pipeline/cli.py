@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import InputError, VerificationError
+from .errors import InputError, MemoryLimitError, VerificationError
 
 
 def _parser():
@@ -38,8 +38,13 @@ def describe(result, out):
         if result["uncovered"]:
             lines.append(f"  parts no grasp serves: {', '.join(result['uncovered'])}")
     elif result["common"]:
-        lines.append(f"common grasp for all {len(result['parts'])} parts "
-                     f"({result['grasps_common_to_all']:,} candidate grasps serve all; the best is the design)")
+        n = result["grasps_common_to_all"]
+        if result.get("matches_searched") == "contenders":
+            how = (f"{n:,} of the candidate grasps that could be the best serve all (matches.mode = cover; "
+                   "--set matches.mode=full counts every one)")
+        else:
+            how = f"{n:,} candidate grasps serve all"
+        lines.append(f"common grasp for all {len(result['parts'])} parts ({how}; the best is the design)")
     else:
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
     w = result["window"]
@@ -80,6 +85,9 @@ def main(argv=None):
     except VerificationError as e:
         print(f"verification failed: {e}", file=sys.stderr)
         return 4
+    except MemoryLimitError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 6
     except OSError as e:   # disk full, a folder made read-only mid-run: finished stages stay
         where = e.filename or args.out or "the run folder"
         print(f"error: cannot write {where}: {e.strerror or e}; the stages already complete "

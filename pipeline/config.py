@@ -26,13 +26,14 @@ DEFAULTS = {
         "min_height_ratio": 0.05,
         "max_memory_gib": 6.0,
     },
-    "matches": {"distance_tolerance": 0.05, "friction": 0.7, "cells_per_range": 1, "sub_bins": 4, "cell_rounds": 6,
+    "matches": {"distance_tolerance": 0.05, "friction": 0.7, "mode": "cover", "bins_per_range": 4,
                 "memory_gib": 4.0},
     "verify": {"surface_tolerance": 1e-6},
 }
 
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 MEASURES = ("paper", "trace")
+MATCH_MODES = ("cover", "full")
 
 
 def _coerce(text, like, key):
@@ -152,14 +153,14 @@ def validate(cfg):
     number("candidates", "max_memory_gib", 0, lo_open=True)
     number("matches", "distance_tolerance", 0, lo_open=True, hi=0.5)
     number("matches", "friction", 0, lo_open=True)
-    number("matches", "cells_per_range", 1, hi=16)
-    number("matches", "sub_bins", 1, hi=5)
-    number("matches", "cell_rounds", 0, hi=64)
+    if cfg["matches"]["mode"] not in MATCH_MODES:
+        raise InputError(f"config matches.mode = {cfg['matches']['mode']!r}: expected 'cover' (search the "
+                         "grasps the cover can choose) or 'full' (every candidate's best match, for ad-hoc SQL)")
+    number("matches", "bins_per_range", 2, hi=16)
     number("matches", "memory_gib", 0, lo_open=True)
     number("verify", "surface_tolerance", 0, lo_open=True)
     for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
-                         ("quality", "sample_size"), ("quality", "seed"), ("matches", "cells_per_range"), ("matches", "sub_bins"),
-                         ("matches", "cell_rounds")):
+                         ("quality", "sample_size"), ("quality", "seed"), ("matches", "bins_per_range")):
         cfg[section][key] = int(cfg[section][key])
 
 

@@ -11,6 +11,16 @@ from itertools import combinations
 from . import sql
 
 
+def searched_view(con, searched):
+    """View ``searched``: the candidates whose matches the join searched (``all``, or in
+    the join's cover mode the ``contenders``: the grasps that appear in ``matches``)."""
+    if searched == "all":
+        con.execute("create or replace temp view searched as select part, candidate, q from candidates").fetchall()
+    else:
+        con.execute("create or replace temp view searched as select part, candidate, q from candidates "
+                    "semi join matches using (part, candidate)").fetchall()
+
+
 def served(con):
     """Materialise ``sql/cover.sql`` as table ``cover`` (one row per candidate)."""
     sql.materialise(con, "cover", "cover")

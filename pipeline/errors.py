@@ -7,3 +7,7 @@ class InputError(ValueError):
 
 class VerificationError(RuntimeError):
     """A design failed its re-verification against the part meshes."""
+
+
+class MemoryLimitError(RuntimeError):
+    """A stage ran out of the memory it is allowed (names the stage, the limit and the key)."""

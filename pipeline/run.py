@@ -29,11 +29,12 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import duckdb
 import numpy as np
 import pyarrow as pa
 
 from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, report, sql, store
-from .errors import InputError
+from .errors import InputError, MemoryLimitError
 
 
 def _key(*items):
@@ -73,7 +74,15 @@ def run(parts_dir, out, cfg, log=print):
         lock.truncate()
         lock.write(str(os.getpid()))
         lock.flush()
-        return _run(parts_dir, files, out, cfg, log)
+        try:
+            return _run(parts_dir, files, out, cfg, log)
+        except duckdb.OutOfMemoryException as e:
+            shutil.rmtree(out / ".spill", ignore_errors=True)
+            raise MemoryLimitError(
+                f"matches: DuckDB needs more than its memory limit, matches.memory_gib = "
+                f"{cfg['matches']['memory_gib']} GiB ({str(e).splitlines()[0]}); raise it with "
+                "--set matches.memory_gib=N or lower quality.beta; the stages already complete are kept "
+                "and a rerun continues from them") from None
 
 
 def _run(parts_dir, files, out, cfg, log):
@@ -138,7 +147,9 @@ def _run(parts_dir, files, out, cfg, log):
     for n, b in bands.items():
         log(f"boundary: part {n}: {len(b['face'])} band triangles")
 
-    k_cand = _key(k_boundary, cfg["quality"], cfg["candidates"], cfg["matches"]["distance_tolerance"])
+    # the binned feature columns depend on the tolerance and the bins per range
+    k_cand = _key(k_boundary, cfg["quality"], cfg["candidates"], cfg["matches"]["distance_tolerance"],
+                  cfg["matches"]["bins_per_range"])
     if manifest.done("candidates", k_cand):
         log("quality, candidates: complete in the run folder, read back")
         seconds["quality"] = seconds["candidates"] = 0.0
@@ -176,11 +187,14 @@ def _run(parts_dir, files, out, cfg, log):
     if manifest.done("matches", k_match):
         log("matches: complete in the run folder, read back")
         sql.view_parquet(con, "matches", str(out / "matches.parquet"))
+        join_stats = manifest.data["stages"]["matches"]["join"]
     else:
-        rounds = matches.join(con, store.glob(out / "features"), cfg, log=log)
+        join_stats = matches.join(con, store.glob(out / "features"), cfg, log=log)
         store.write_table(con.table("matches").arrow(), out / "matches.parquet")
-        manifest.record("matches", k_match, rounds=len(rounds))
+        matches.drop_work_tables(con)
+        manifest.record("matches", k_match, join=join_stats)
     seconds["matches"] = time.perf_counter() - t
+    cover.searched_view(con, join_stats["searched"])
 
     t = time.perf_counter()
     store.write_table(cover.served(con).arrow(), out / "cover.parquet")
@@ -216,6 +230,8 @@ def _run(parts_dir, files, out, cfg, log):
         "grasps_common_to_all": chosen["n_common"],
         "uncovered": chosen["uncovered"],
         "verified_placements": checked,
+        "matches_mode": join_stats["mode"],
+        "matches_searched": join_stats["searched"],
         "window": {"q_min": summary["q_min"], "q_max": summary["q_max"], "v_max": summary["v_max"],
                    "own": summary.get("own", {})},
         "candidates": counts,

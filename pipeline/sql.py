@@ -8,8 +8,16 @@ SQL_DIR = Path(__file__).resolve().parent.parent / "sql"
 
 
 def text(name):
-    """The text of ``sql/<name>.sql``."""
+    """The text of ``sql/<name>.sql`` (``name`` may name a sub-folder: ``match/1_members``)."""
     return (SQL_DIR / f"{name}.sql").read_text()
+
+
+def script(con, name):
+    """Execute every statement of ``sql/<name>.sql`` (macro definitions)."""
+    for statement in text(name).split(";"):
+        body = "\n".join(line for line in statement.splitlines() if not line.strip().startswith("--"))
+        if body.strip():
+            con.execute(body).fetchall()
 
 
 def connect(threads=None, memory_gib=None, spill_dir=None):
@@ -42,11 +50,7 @@ def view_parquet(con, name, path_glob):
     return rel
 
 
-def run(con, name, params=None):
-    """Execute ``sql/<name>.sql`` and return the DuckDB relation of its result."""
-    return con.sql(text(name), params=params or {})
-
-
 def materialise(con, table, name, params=None):
-    """``create or replace temp table <table>`` from ``sql/<name>.sql``."""
-    con.execute(f'create or replace temp table "{table}" as ' + text(name), params or {})
+    """``create or replace temp table <table>`` from ``sql/<name>.sql``; returns its row count."""
+    con.execute(f'create or replace temp table "{table}" as ' + text(name), params or {}).fetchall()
+    return con.execute(f'select count(*) from "{table}"').fetchall()[0][0]

@@ -1,9 +1,9 @@
 -- cover, step 1: every candidate with the set of parts it serves (its own part plus
 -- every part it matches) and its worst-part q.
--- input views: candidates, matches
+-- input views: searched (the candidates the join searched), matches
 with served as (
     select part, candidate, part as served_part, q
-    from candidates
+    from searched
     union all
     select part, candidate, match_part as served_part, match_q as q
     from matches

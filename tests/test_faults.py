@@ -37,7 +37,7 @@ def reference(example_family, tmp_path_factory):
 
 
 @pytest.mark.parametrize("marker", ["boundary: part", "quality: part", "candidates: part",
-                                    "matches: cell ranks 1-1", "matches: open probes go on", "report:"])
+                                    "matches: bounds:", "matches: ranks 1-1", "report:"])
 def test_killed_run_resumes_to_the_same_design(example_family, reference, tmp_path, marker):
     out = tmp_path / "r"
     proc = _cli(example_family, "--out", out, *FAST)
@@ -103,3 +103,19 @@ def test_disk_full_keeps_what_is_complete(example_family, reference, tmp_path):
     assert again.returncode == 0, err
     assert _design(out) == reference
     assert os.path.exists(out / "design.json")
+
+
+def test_join_past_its_memory_limit_is_a_clear_error(example_family, reference, tmp_path):
+    out = tmp_path / "r"
+    proc = _cli(example_family, "--out", out, "--quiet", *FAST, "--set", "matches.memory_gib=0.002")
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 6, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "matches" in err and "matches.memory_gib = 0.002" in err and "rerun continues" in err
+    stages = json.loads((out / "manifest.json").read_text())["stages"]
+    assert "candidates" in stages and "matches" not in stages
+    assert not (out / ".spill").exists()
+    again = _cli(example_family, "--out", out, "--quiet", *FAST)
+    _, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err
+    assert _design(out) == reference

@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 
 from pipeline import config, features
 
+from helpers import family, join_and_brute_force
 from test_cover import check_cover
 
 finite = st.floats(-500, 500, allow_nan=False, allow_infinity=False)
@@ -58,16 +59,12 @@ def test_features_invariant_under_rigid_motion_relabelling_and_axis_sign(pts, nr
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1), per_part=st.integers(5, 60), n_parts=st.integers(2, 3),
-       layout=st.sampled_from([(1, 4, 0), (1, 4, 1), (1, 1, 64), (2, 3, 2)]))
-def test_join_equals_brute_force_on_random_sets(tmp_path_factory, seed, per_part, n_parts, layout):
-    from test_matches import _family, join_and_brute_force
-
+       bins=st.sampled_from([2, 3, 4, 8]), flat=st.booleans())
+def test_join_equals_brute_force_on_random_sets(tmp_path_factory, seed, per_part, n_parts, bins, flat):
     rng = np.random.default_rng(seed)
-    cpr, sub_bins, cell_rounds = layout
-    cfg = config.load(None, [f"matches.cells_per_range={cpr}", f"matches.sub_bins={sub_bins}",
-                             f"matches.cell_rounds={cell_rounds}"])
-    got, want, _ = join_and_brute_force(_family(rng, n_parts=n_parts, per_part=per_part), rng, cfg,
-                                        tmp_path_factory.mktemp("features"), q_decimals=2)
+    cfg = config.load(None, ["matches.mode=full", f"matches.bins_per_range={bins}"])
+    got, want, _, _, _ = join_and_brute_force(family(rng, n_parts=n_parts, per_part=per_part, flat=flat), rng, cfg,
+                                              tmp_path_factory.mktemp("features"), q_decimals=2)
     assert set(got) == set(want)
     for key, (cand, q) in want.items():
         assert got[key][0] == cand and abs(got[key][1] - q) < 1e-12

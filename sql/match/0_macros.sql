@@ -1,0 +1,23 @@
+-- matches, macros: the expressions every step of the join shares, defined once.
+-- bin_of: the side bin of a length (u: the log-width of a bin, matches.bins_per_range bins
+-- per tolerance range). bin_from / bin_to: the first and last bin a side's match range
+-- [s (1 - tol), s (1 + tol)] reaches, widened by 1e-9 of a bin so rounding only adds bins.
+-- axis_cos: |cos| of the angle between two clamp axes (lines: a sign is meaningless).
+-- grasp_match: the exact hyper-rectangle rule of JoinCGS, member m against reference r:
+-- every side within +-tol of the reference's, every axis inside the friction cone.
+create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
+create or replace temp macro bin_from(side, tol, u) as cast(floor(ln(side * (1 - tol)) / u - 1e-9) as integer);
+create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + tol)) / u + 1e-9) as integer);
+create or replace temp macro axis_cos(polar_a, azimuth_a, polar_b, azimuth_b) as
+    abs(sin(radians(polar_a)) * sin(radians(polar_b)) * cos(radians(azimuth_a - azimuth_b))
+        + cos(radians(polar_a)) * cos(radians(polar_b)));
+create or replace temp macro grasp_match(
+        r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
+        m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
+        tol, cos_cone) as
+    abs(m_side_0 - r_side_0) <= tol * r_side_0
+    and abs(m_side_1 - r_side_1) <= tol * r_side_1
+    and abs(m_side_2 - r_side_2) <= tol * r_side_2
+    and axis_cos(r_polar_0, r_azimuth_0, m_polar_0, m_azimuth_0) >= cos_cone
+    and axis_cos(r_polar_1, r_azimuth_1, m_polar_1, m_azimuth_1) >= cos_cone
+    and axis_cos(r_polar_2, r_azimuth_2, m_polar_2, m_azimuth_2) >= cos_cone;

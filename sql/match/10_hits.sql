@@ -1,0 +1,14 @@
+-- matches, step 10 (one round), hits: for every open probe, the first member of its
+-- list within ranks $lo..$hi that passes the exact test; that member is its best match.
+-- input tables: open, refs, lists; parameters: $lo, $hi, $tol, $cos_cone
+select o.part, o.candidate, o.match_part, min(l.member_order) as member_order
+from open as o
+join refs as r
+    on r.part = o.part and r.candidate = o.candidate
+join lists as l
+    on l.group_id = o.group_id and l.match_part = o.match_part and l.list_rank between $lo and $hi
+where grasp_match(
+    r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
+    l.side_0, l.side_1, l.side_2, l.polar_0, l.azimuth_0, l.polar_1, l.azimuth_1, l.polar_2, l.azimuth_2,
+    $tol, $cos_cone)
+group by all

@@ -1,0 +1,20 @@
+-- matches, step 13, matches: per searched grasp and other part, its best match (the
+-- member with the smallest member_order that passes the exact test) with the worst side
+-- error and axis angle of that match.
+-- input tables: found, refs, members
+select
+    f.part, f.candidate, f.match_part,
+    m.candidate as match_candidate, m.view as match_view, m.q as match_q,
+    greatest(abs(m.side_0 - r.side_0) / r.side_0,
+             abs(m.side_1 - r.side_1) / r.side_1,
+             abs(m.side_2 - r.side_2) / r.side_2) as distance_error,
+    degrees(acos(least(1.0,
+        axis_cos(r.polar_0, r.azimuth_0, m.polar_0, m.azimuth_0),
+        axis_cos(r.polar_1, r.azimuth_1, m.polar_1, m.azimuth_1),
+        axis_cos(r.polar_2, r.azimuth_2, m.polar_2, m.azimuth_2)))) as axis_angle_deg
+from found as f
+join refs as r
+    on r.part = f.part and r.candidate = f.candidate
+join members as m
+    on m.part = f.match_part and m.member_order = f.member_order
+order by f.part, f.candidate, f.match_part

@@ -1,0 +1,12 @@
+-- matches, step 1, members: every feature view of every candidate, the rows a reference
+-- grasp is matched against, located in its sub-cell (bin_0, bin_1, bin_2: the binned
+-- feature columns). member_order = candidate * 8 + view: candidate ids run in descending
+-- q within a part, ties by id (pipeline.candidates), so a smaller member_order is a
+-- better match: higher q, or equal q and the smaller id.
+-- input view: features
+select
+    part, candidate, view, q,
+    side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
+    bin_0, bin_1, bin_2,
+    candidate * 8 + view as member_order
+from features

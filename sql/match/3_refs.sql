@@ -1,0 +1,19 @@
+-- matches, step 3, refs: every reference grasp (view 0 of a candidate) with the bins its
+-- match range reaches per side (from_k..to_k) and its group: the references of one part
+-- that reach the same bins share one group_id, so the work per sub-cell is done once per
+-- group, not once per grasp.
+-- input table: members; parameters: $tol, $u
+with reaching as (
+    select
+        part, candidate, q,
+        side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
+        bin_from(side_0, $tol, $u) as from_0, bin_to(side_0, $tol, $u) as to_0,
+        bin_from(side_1, $tol, $u) as from_1, bin_to(side_1, $tol, $u) as to_1,
+        bin_from(side_2, $tol, $u) as from_2, bin_to(side_2, $tol, $u) as to_2
+    from members
+    where view = 0
+)
+select
+    *,
+    dense_rank() over (order by part, from_0, to_0, from_1, to_1, from_2, to_2) as group_id
+from reaching

@@ -1,0 +1,21 @@
+-- matches, step 6, bounds: per reference grasp and other part it reaches, what the
+-- group's summary proves without a search: q_max, the q of the best member in reach (no
+-- match is better), and whether the core's best member is a match (core_match, exact
+-- test), with its q (core_q: the best match is at least this good).
+-- input tables: refs, reach, members; parameters: $tol, $cos_cone
+select
+    r.part, r.candidate, r.q, t.match_part, r.group_id,
+    u.q as q_max,
+    t.core_top,
+    coalesce(grasp_match(
+        r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
+        k.side_0, k.side_1, k.side_2, k.polar_0, k.azimuth_0, k.polar_1, k.azimuth_1, k.polar_2, k.azimuth_2,
+        $tol, $cos_cone), false) as core_match,
+    k.q as core_q
+from refs as r
+join reach as t
+    on t.group_id = r.group_id
+join members as u
+    on u.part = t.match_part and u.member_order = t.union_top
+left join members as k
+    on k.part = t.match_part and k.member_order = t.core_top

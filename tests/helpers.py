@@ -1,0 +1,142 @@
+"""Shared test helpers: random candidate families, the brute-force join and the join
+under test run on the same features."""
+import itertools
+import math
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline import features, matches, sql, store
+from pipeline.candidates import _feature_columns, bin_width
+
+
+def rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def family(rng, n_parts=3, per_part=700, flat=False):
+    """Candidates built around a few base grasps, perturbed in size, shape and axes;
+    ``flat``: every clamp axis is the contact plane's normal (a flat sheet), so every
+    axis test passes and only the sides decide."""
+    bases = []
+    for b in range(12):
+        if b % 3 == 0:   # near-isosceles: two sides within 1 %
+            a = rng.uniform(200, 400)
+            apex = np.array([a * rng.uniform(0.495, 0.505), a * rng.uniform(0.8, 1.2), 0.0])
+            tri = np.array([[0, 0, 0], [a, 0, 0], apex])
+        else:
+            tri = np.array([[0, 0, 0], [rng.uniform(200, 500), 0, 0],
+                            [rng.uniform(0, 300), rng.uniform(100, 300), 0]])
+        axes = rng.normal(size=(3, 3)) * 0.3 + [0, 0, 1]
+        bases.append((tri, axes / np.linalg.norm(axes, axis=1, keepdims=True)))
+    parts = {}
+    for p in range(n_parts):
+        pts, nrm = [], []
+        for c in range(per_part):
+            tri, axes = bases[rng.integers(len(bases))]
+            t = tri * (1 + rng.uniform(-0.06, 0.06, size=(3, 1)))
+            t = t + rng.normal(scale=4.0, size=(3, 3))
+            if flat:
+                e = np.cross(t[1] - t[0], t[2] - t[0])
+                ax = np.tile(e / np.linalg.norm(e), (3, 1))
+            else:
+                ax = axes + rng.normal(scale=0.35, size=(3, 3))
+                ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+            ax *= rng.choice([-1, 1], size=(3, 1))          # axis sign is meaningless
+            r, s = rotation(rng), rng.uniform(-1000, 1000, 3)
+            pts.append(t @ r.T + s)
+            nrm.append(ax @ r.T)
+        parts[f"p{p}"] = (np.concatenate(pts), np.concatenate(nrm))
+    return parts
+
+
+def _frame(p):
+    ex = p[1] - p[0]
+    ex /= np.linalg.norm(ex)
+    ez = np.cross(p[1] - p[0], p[2] - p[0])
+    ez /= np.linalg.norm(ez)
+    return np.array([ex, np.cross(ez, ex), ez])
+
+
+def _sides(p):
+    return np.array([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
+
+
+def brute_force(grasps, tol, cos_cone):
+    """All pairs, all 6 relabellings of the other grasp, straight from points and axes."""
+    perms = [list(p) for p in itertools.permutations(range(3))]
+    keys = list(grasps)
+    part = np.array([k[0] for k in keys])
+    cand = np.array([k[1] for k in keys])
+    q = np.array([grasps[k][2] for k in keys])
+    # every relabelling of every grasp: sides (g, 6, 3) and axes in its frame (g, 6, 3, 3)
+    sides = np.empty((len(keys), 6, 3))
+    local = np.empty((len(keys), 6, 3, 3))
+    for g, k in enumerate(keys):
+        p, n, _ = grasps[k]
+        for j, perm in enumerate(perms):
+            sides[g, j] = _sides(p[perm])
+            local[g, j] = n[perm] @ _frame(p[perm]).T
+    best = {}
+    for g, (pa_, ca) in enumerate(keys):
+        sa, ua = sides[g, 0], local[g, 0]
+        ok_side = np.all(np.abs(sides - sa) <= tol * sa, axis=2)
+        ok_axis = np.all(np.abs((local * ua).sum(axis=3)) >= cos_cone, axis=2)
+        ok = np.any(ok_side & ok_axis, axis=1) & (part != pa_)
+        for pb in np.unique(part[ok]):
+            sel = np.flatnonzero(ok & (part == pb))
+            top = sel[np.lexsort((cand[sel], -q[sel]))[0]]
+            best[(pa_, ca, pb)] = (cand[top], q[top])
+    return best
+
+
+def join_and_brute_force(family, rng, cfg, folder, q_decimals):
+    """Features of ``family`` (random q, descending in candidate id as pipeline.candidates
+    numbers them; rounding makes ties), the DuckDB join, and the brute force.
+
+    Returns
+    -------
+    got, want : dict of (part, candidate, match_part) -> (match_candidate, match_q)
+    con : the DuckDB connection holding ``matches``
+    stats : the join's statistics
+    qs : dict of (part, candidate) -> q
+    """
+    tol = cfg["matches"]["distance_tolerance"]
+    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
+    h = bin_width(cfg)
+    tables, grasps = {}, {}
+    for name, (pts, nrm) in family.items():
+        c = len(pts) // 3
+        triples = np.arange(3 * c).reshape(c, 3)
+        order, sides, angles = features.canonical(pts, nrm, np.arange(3 * c), triples)
+        q = np.sort(rng.uniform(0.5, 1.0, c).round(q_decimals))[::-1]
+        vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
+        cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
+        cols.update(_feature_columns(vs, va, h))
+        tables[name] = pa.table(cols)
+        for i in range(c):
+            grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
+    store.write_partitioned(tables, folder / "features")
+    con = sql.connect()
+    stats = matches.join(con, store.glob(folder / "features"), cfg, log=lambda m: None)
+    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
+        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
+    qs = {k: g[2] for k, g in grasps.items()}
+    return got, brute_force(grasps, tol, cos_cone), con, stats, qs
+
+
+def best_common(best, qs, parts):
+    """The grasp serving every part with the highest worst-part q (ties: part, candidate)
+    from per (part, candidate, match_part) best matches ``(match_candidate, match_q)``
+    and each grasp's own q ``qs``; None when no grasp serves every part."""
+    worst = {}
+    for (p, c, _), (_, q) in best.items():
+        worst.setdefault((p, c), []).append(q)
+    common = [(min([qs[k]] + v), k) for k, v in worst.items() if len(v) == len(parts) - 1]
+    if not common:
+        return None
+    w = max(c[0] for c in common)
+    return w, min(k for q, k in common if q == w)
+
+
