@@ -42,11 +42,12 @@ def test_full_join_on_a_flat_family(tmp_path):
 
 def test_full_join_with_the_cores_best_failing_the_axis_test(tmp_path):
     """A narrow friction cone: the core's best member often fails the axis test, so the
-    search goes on past it (the beyond step)."""
+    search goes on in the second-level list, past it."""
     rng = np.random.default_rng(5)
     got, want, _, stats, _ = join_and_brute_force(
         family(rng), rng, config.load(None, ["matches.mode=full", "matches.friction=0.2"]), tmp_path, q_decimals=3)
-    assert stats["searches"][0]["beyond"] > 0
+    levels = stats["searches"][0]["levels"]
+    assert len(levels) == 2 and levels[1]["matched"] > 0
     _assert_equal(got, want)
 
 

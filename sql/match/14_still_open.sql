@@ -1,6 +1,6 @@
--- matches, step 11 (after a round), open: the probes that found no match in this round
+-- matches, step 14 (after a round), still_open: the probes that found no match in this round
 -- and whose list goes on past rank $hi.
--- input tables: probes (this round's open probes, as open), hits; parameter: $hi
+-- input tables: open (this round's open probes), hits; parameter: $hi
 select o.*
 from open as o
 anti join hits as h

@@ -3,6 +3,11 @@
 -- per tolerance range). bin_from / bin_to: the first and last bin a side's match range
 -- [s (1 - tol), s (1 + tol)] reaches, widened by 1e-9 of a bin so rounding only adds bins.
 -- axis_cos: |cos| of the angle between two clamp axes (lines: a sign is meaningless).
+-- polar_gap: a lower bound of the angle (deg) between any axis whose polar angle lies in
+-- lo_a..hi_a and any whose polar angle lies in lo_b..hi_b (polar angles in 0..90, an axis
+-- flipped to z >= 0): the angle between two lines is at least min(|p - p'|, 180 - p - p').
+-- axes_within: for each of the three clamps the two polar ranges can hold axes inside
+-- the cone of each other (false proves that no grasp of the one range matches one of the other).
 -- grasp_match: the exact hyper-rectangle rule of JoinCGS, member m against reference r:
 -- every side within +-tol of the reference's, every axis inside the friction cone.
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
@@ -11,6 +16,14 @@ create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + t
 create or replace temp macro axis_cos(polar_a, azimuth_a, polar_b, azimuth_b) as
     abs(sin(radians(polar_a)) * sin(radians(polar_b)) * cos(radians(azimuth_a - azimuth_b))
         + cos(radians(polar_a)) * cos(radians(polar_b)));
+create or replace temp macro polar_gap(lo_a, hi_a, lo_b, hi_b) as
+    least(greatest(lo_a - hi_b, lo_b - hi_a, 0.0), 180.0 - hi_a - hi_b);
+create or replace temp macro axes_within(
+        a_lo_0, a_hi_0, a_lo_1, a_hi_1, a_lo_2, a_hi_2,
+        b_lo_0, b_hi_0, b_lo_1, b_hi_1, b_lo_2, b_hi_2, cone_deg) as
+    polar_gap(a_lo_0, a_hi_0, b_lo_0, b_hi_0) <= cone_deg
+    and polar_gap(a_lo_1, a_hi_1, b_lo_1, b_hi_1) <= cone_deg
+    and polar_gap(a_lo_2, a_hi_2, b_lo_2, b_hi_2) <= cone_deg;
 create or replace temp macro grasp_match(
         r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
         m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,

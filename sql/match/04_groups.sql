@@ -1,0 +1,18 @@
+-- matches, step 4, groups: per group of references, the bins it reaches, the union of
+-- its members' match boxes (low_k..high_k, widened by 1e-9 so rounding only keeps a
+-- member) and the range of each clamp axis's polar angle over its grasps.
+-- input table: refs; parameter: $tol
+select
+    group_id, part,
+    any_value(from_0) as from_0, any_value(to_0) as to_0,
+    any_value(from_1) as from_1, any_value(to_1) as to_1,
+    any_value(from_2) as from_2, any_value(to_2) as to_2,
+    count(*) as ref_count,
+    min(side_0) * (1 - $tol) * (1 - 1e-9) as low_0, max(side_0) * (1 + $tol) * (1 + 1e-9) as high_0,
+    min(side_1) * (1 - $tol) * (1 - 1e-9) as low_1, max(side_1) * (1 + $tol) * (1 + 1e-9) as high_1,
+    min(side_2) * (1 - $tol) * (1 - 1e-9) as low_2, max(side_2) * (1 + $tol) * (1 + 1e-9) as high_2,
+    min(polar_0) as polar_lo_0, max(polar_0) as polar_hi_0,
+    min(polar_1) as polar_lo_1, max(polar_1) as polar_hi_1,
+    min(polar_2) as polar_lo_2, max(polar_2) as polar_hi_2
+from refs
+group by group_id, part

@@ -1,0 +1,11 @@
+-- matches, step 8 (cover mode), contenders: the next grasps to search, at most $batch of
+-- those not yet searched whose worst-part q can still reach $threshold (the best common
+-- grasp known), highest upper bound first.
+-- input tables: worst, searched; parameters: $threshold, $batch
+select w.part, w.candidate
+from worst as w
+anti join searched as s
+    on s.part = w.part and s.candidate = w.candidate
+where w.worst_q_max >= $threshold
+order by w.worst_q_max desc, w.part, w.candidate
+limit $batch
