@@ -2,11 +2,13 @@
 
 Reads the joined table (every candidate with the parts it serves and its worst-part q).
 A grasp common to all parts wins by the highest worst-part q. Otherwise the exact
-minimum number of grasps covering every part is found by search over the distinct part
-sets (for each set, the grasp with the highest worst-part q stands for it); among
-covers of that size the one whose worst grasp is best wins.
+minimum number of grasps covering every part is found by an integer program over the
+distinct part sets (for each set, the grasp with the highest worst-part q stands for it;
+HiGHS through ``scipy.optimize.milp``); among covers of that size the one whose worst
+grasp is best wins (:func:`minimum_cover`).
 """
-from itertools import combinations
+import numpy as np
+from scipy.optimize import Bounds, LinearConstraint, milp
 
 from . import sql
 
@@ -43,8 +45,69 @@ def part_sets(con):
     return [{"parts": tuple(r[0]), "part": r[1], "candidate": r[2], "worst_q": r[3]} for r in rows]
 
 
+def _undominated(incidence, worst):
+    """Mask of the sets no other set makes redundant: set ``j`` drops when another set
+    serves every part it serves with a worst q at least as good (ties: the earlier one
+    stays). Dropping them changes neither the fewest sets nor the best worst grasp."""
+    n = len(worst)
+    keep = np.ones(n, dtype=bool)
+    inc = incidence.astype(bool)
+    for lo in range(0, n, 512):
+        rows = np.arange(lo, min(n, lo + 512))
+        # covers[a, b]: set b serves every part of set rows[a]
+        covers = ~(inc[:, rows, None] & ~inc[:, None, :]).any(axis=0)
+        same = (inc[:, rows, None] == inc[:, None, :]).all(axis=0)
+        better = worst[None, :] > worst[rows, None]
+        equal = worst[None, :] == worst[rows, None]
+        earlier = np.arange(n)[None, :] < rows[:, None]
+        beats = covers & (better | (equal & (~same | earlier)))
+        beats[np.arange(len(rows)), rows] = False
+        keep[rows] = ~beats.any(axis=1)
+    return keep
+
+
+def _solve(incidence, worst, k=None):
+    """One integer program on HiGHS. Without ``k``: the fewest sets covering every part.
+    With ``k``: ``k`` sets covering every part whose worst grasp is best (maximise t with
+    t <= worst_j + (1 - x_j) M for every chosen set j).
+
+    Returns
+    -------
+    (s,) bool or None
+    """
+    s = incidence.shape[1]
+    if not (incidence.sum(axis=1) > 0).all():
+        return None
+    big = float(worst.max() - worst.min()) + 1.0
+    if k is None:
+        c = np.ones(s)
+        cons = [LinearConstraint(incidence, lb=1, ub=np.inf)]
+        integrality, bounds = np.ones(s), Bounds(0, 1)
+    else:
+        c = np.zeros(s + 1)
+        c[-1] = -1.0
+        cover_rows = np.hstack([incidence, np.zeros((incidence.shape[0], 1))])
+        count_row = np.hstack([np.ones(s), [0.0]])[None, :]
+        # t + M x_j <= worst_j + M
+        t_rows = np.hstack([big * np.eye(s), np.ones((s, 1))])
+        cons = [LinearConstraint(cover_rows, lb=1, ub=np.inf),
+                LinearConstraint(count_row, lb=k, ub=k),
+                LinearConstraint(t_rows, lb=-np.inf, ub=worst + big)]
+        integrality = np.r_[np.ones(s), 0]
+        bounds = Bounds(np.r_[np.zeros(s), worst.min() - 1.0], np.r_[np.ones(s), worst.max() + 1.0])
+    res = milp(c, integrality=integrality, bounds=bounds, constraints=cons, options={"mip_rel_gap": 0.0})
+    if not res.success:
+        return None
+    return res.x[:s] > 0.5
+
+
 def minimum_cover(sets, all_parts):
     """Exact minimum cover of ``all_parts`` by ``sets``; ties by the best worst grasp.
+
+    Lexicographic, as two integer programs on HiGHS (``scipy.optimize.milp``): the
+    fewest sets ``k`` covering every part; then, among covers of ``k`` sets, one whose
+    worst grasp (the lowest worst-part q of its sets) is highest. Sets that another set
+    dominates (serves a superset of parts, worst q at least as good) are dropped first.
 
     Returns
     -------
@@ -52,36 +115,28 @@ def minimum_cover(sets, all_parts):
         The chosen sets, or None when some part is served by no grasp.
     """
     index = {p: i for i, p in enumerate(sorted(all_parts))}
-    full = (1 << len(index)) - 1
-    masks = []
-    for s in sets:
-        m = 0
+    incidence = np.zeros((len(index), len(sets)))
+    for j, s in enumerate(sets):
         for p in s["parts"]:
-            m |= 1 << index[p]
-        masks.append(m)
-    union = 0
-    for m in masks:
-        union |= m
-    if union != full:
+            incidence[index[p], j] = 1.0
+    if not (incidence.sum(axis=1) > 0).all():
         return None
-    # drop a set when another covers a superset with a worst q at least as good
-    keep = [i for i, m in enumerate(masks)
-            if not any(j != i and (masks[j] | m) == masks[j] and masks[j] != m
-                       and sets[j]["worst_q"] >= sets[i]["worst_q"] for j in range(len(masks)))]
-    for k in range(1, len(index) + 1):
-        best = None
-        for combo in combinations(keep, k):
-            u = 0
-            for i in combo:
-                u |= masks[i]
-            if u != full:
-                continue
-            score = min(sets[i]["worst_q"] for i in combo)
-            if best is None or score > best[0]:
-                best = (score, combo)
-        if best is not None:
-            return [sets[i] for i in best[1]]
-    return None
+    worst = np.array([s["worst_q"] for s in sets], dtype=np.float64)
+    keep = np.flatnonzero(_undominated(incidence, worst))
+    incidence, worst = incidence[:, keep], worst[keep]
+    fewest = _solve(incidence, worst)
+    k = int(fewest.sum())
+    best = _solve(incidence, worst, k)
+    if best is None or worst[best].min() < worst[fewest].min():
+        best = fewest
+    while True:   # exact despite the solver's tolerances: no k-cover of strictly better sets
+        better = np.flatnonzero(worst > worst[best].min())
+        trial = _solve(incidence[:, better], worst[better]) if len(better) else None
+        if trial is None or not (incidence[:, better].sum(axis=1) > 0).all() or trial.sum() > k:
+            break
+        best = np.zeros(len(worst), dtype=bool)
+        best[better[trial]] = True
+    return [sets[j] for j in keep[best]]
 
 
 def choose(con, all_parts):

@@ -35,7 +35,7 @@ def placement(mesh_part, faces):
     return centroids, normals, transform
 
 
-def build(cover, candidates, matches, loaded, cfg):
+def build(cover, candidates, matches, loaded, cfg, own_windows=()):
     """The design document.
 
     Parameters
@@ -45,6 +45,9 @@ def build(cover, candidates, matches, loaded, cfg):
     candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     loaded : dict of name -> pipeline.parts.Part
+    own_windows : collection of str
+        The parts whose candidates come from their own window (see
+        :func:`pipeline.quality.window`); each placement says ``window_source``.
     """
     grasps = []
     for g in cover["grasps"]:
@@ -66,6 +69,7 @@ def build(cover, candidates, matches, loaded, cfg):
             moved = (t[:3, :3] @ p.T).T + t[:3, 3]
             d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
             places[name] = {
+                "window_source": "own" if name in own_windows else "family",
                 "transform": t.tolist(),
                 "points": p.tolist(),
                 "normals": n.tolist(),

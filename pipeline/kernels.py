@@ -24,12 +24,16 @@ import numpy as np
 from numba import njit, prange
 
 MEASURES = {"paper": 0, "trace": 1}
+# LLVM fast-math flags of the kernels: contraction (fused multiply-add), reassociation,
+# reciprocals and signed zeros, but not nnan / ninf (the kernels use np.inf as "no
+# value" and compare against it, so the compiler may not assume it away) nor afn.
+FASTMATH = frozenset({"contract", "reassoc", "arcp", "nsz"})
 BLOCK = 16      # third contacts are tested in blocks of consecutive (sorted) points
 SLACK = 1e-9    # bounds are compared with this relative slack, so float rounding of a
                 # bound can only keep a triple in the loop, never prune one
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure):
     """Return the measure of triple (i, j, k), or -1.0 when it is not valid.
 
@@ -65,7 +69,7 @@ def _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure):
     return np.sqrt(vx * vx + vy * vy + vz * vz)
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _pair(x, y, z, i, j):
     dx = x[i] - x[j]
     dy = y[i] - y[j]
@@ -73,7 +77,7 @@ def _pair(x, y, z, i, j):
     return dx * dx, dy * dy, dz * dz
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _axis_bound(xi, xj, lo, hi):
     """Largest population variance * 9 of {xi, xj, xk} over xk in [lo, hi] (convex in xk)."""
     d = xi - xj
@@ -84,7 +88,7 @@ def _axis_bound(xi, xj, lo, hi):
     return d * d + max(e * e + f * f, g * g + h * h)
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _pair_bound(x, y, z, i, j, lo, hi, r, measure):
     """Upper bound of the measure of (i, j, k) over every k in box ``lo[r], hi[r]``.
 
@@ -100,7 +104,7 @@ def _pair_bound(x, y, z, i, j, lo, hi, r, measure):
     return np.sqrt(bx * bx + by * by + bz * bz)
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _axis_lower(xi, xj, lo, hi):
     """Smallest population variance * 9 of {xi, xj, xk} over xk in [lo, hi] (convex in xk)."""
     m = min(max(0.5 * (xi + xj), lo), hi)
@@ -110,7 +114,7 @@ def _axis_lower(xi, xj, lo, hi):
     return d * d + e * e + f * f
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _pair_lower(x, y, z, i, j, lo, hi, r, measure):
     """Lower bound of the measure of (i, j, k) over every k in box ``lo[r], hi[r]``."""
     bx = _axis_lower(x[i], x[j], lo[r, 0], hi[r, 0]) * (1.0 / 9.0)
@@ -121,7 +125,7 @@ def _pair_lower(x, y, z, i, j, lo, hi, r, measure):
     return np.sqrt(bx * bx + by * by + bz * bz)
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _outside(x, y, z, i, j, lo, hi, r, measure, cut, top):
     """Every triple (i, j, k) with k in box ``lo[r], hi[r]`` is below ``cut`` or above ``top``."""
     return (_pair_bound(x, y, z, i, j, lo, hi, r, measure) < cut
@@ -180,7 +184,7 @@ def _row_of(t, side, n):
     return i
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
 def max_pass(points, spacing, height_ratio, measure, seed):
     """Largest measure of a valid triple.
 
@@ -261,7 +265,7 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, pr
     return hist
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
 def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
     """:func:`histogram_pass` on row pairs ``t0 <= t < t1`` (rows t and n-1-t), into ``hist``."""
     n = points.shape[0]
@@ -306,7 +310,7 @@ def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, h
                         hist[i, b] += 1
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
 def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets):
     """Write every valid triple with ``v_lo + bin_lo w <= bin(v)`` and ``v <= v_hi``.
 
@@ -388,7 +392,7 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
     return triples, values, counts
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
 def sample_pass(points, idx, spacing, height_ratio, measure):
     """Measure of each given triple ``idx (s, 3) int64`` (any order), -1.0 when not valid."""
     x = np.ascontiguousarray(points[:, 0])
@@ -409,7 +413,7 @@ def sample_pass(points, idx, spacing, height_ratio, measure):
     return out
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
 def floor_pass(points):
     """The enumeration floor: evaluate eq. (2) on every 3-subset once, nothing else.
 

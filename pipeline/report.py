@@ -77,7 +77,7 @@ def clamp_table(doc, loaded):
             spread = max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0)
             for name, pl in g["placements"].items():
                 rows.append({
-                    "grasp": gi, "clamp": k, "part": name,
+                    "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
                     "contact": g["contacts"][k], "axis": g["axes"][k],
                     "distance_error": pl["distance_error"][k], "axis_angle_deg": pl["axis_angle_deg"][k],
                     "approach": approach[name][k].tolist(), "approach_spread_deg": spread,
@@ -245,7 +245,8 @@ def write(out, loaded, result, doc):
                         for k in range(3)]
             html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
                           + _table(contacts, list(contacts[0])) + _table(mine, [
-                              "part", "clamp", "distance_error", "axis_angle_deg", "approach", "approach_spread_deg",
+                              "part", "window_source", "clamp", "distance_error", "axis_angle_deg", "approach",
+                              "approach_spread_deg",
                               "rotary_dof"]))
             for name, pl in g["placements"].items():
                 path = out / "figures" / "grasps" / f"{gi}-{store.part_dir(name)[5:]}.png"

@@ -214,7 +214,8 @@ def _run(parts_dir, files, out, cfg, log):
         row = con.execute("select face_0, face_1, face_2, q from candidates where part = $1 and candidate = $2",
                           [part, cand]).fetchone()
         cand_rows[(part, cand)] = row
-    doc = design.build(chosen, cand_rows, match_rows, {p.name: p for p in loaded}, cfg)
+    doc = design.build(chosen, cand_rows, match_rows, {p.name: p for p in loaded}, cfg,
+                       own_windows=summary.get("own", {}))
     checked = design.verify(doc, {p.name: p.path for p in loaded}, cfg)
     store.write_text(json.dumps(doc, indent=1), out / "design.json")
     store.write_table(design_table(doc), out / "design.parquet")
@@ -252,13 +253,14 @@ def _run(parts_dir, files, out, cfg, log):
 
 def design_table(doc):
     """The design as rows: one per grasp, part and clamp."""
-    rows = {k: [] for k in ("grasp", "part", "clamp", "face", "q", "x", "y", "z",
+    rows = {k: [] for k in ("grasp", "part", "window_source", "clamp", "face", "q", "x", "y", "z",
                             "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg")}
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
             for k in range(3):
                 rows["grasp"].append(gi)
                 rows["part"].append(name)
+                rows["window_source"].append(pl["window_source"])
                 rows["clamp"].append(k)
                 rows["face"].append(pl["faces"][k])
                 rows["q"].append(g["quality"][name])

@@ -71,3 +71,20 @@ def test_histogram_in_chunks_reports_progress_and_counts_the_same():
     for d, n in calls:
         p(d, n)
     assert "rows 120/120" in lines[-1] and "rows/s, ETA" in lines[-1]
+
+
+def test_exact_kernels_are_not_compiled_to_assume_away_inf_or_nan():
+    """The kernels use np.inf as "no value" and claim exact counts, so no kernel may be
+    compiled with fastmath's nnan / ninf (``fastmath=True`` turns both on)."""
+    from numba.core.registry import CPUDispatcher
+
+    from pipeline import kernels
+
+    checked = 0
+    for name, f in vars(kernels).items():
+        if isinstance(f, CPUDispatcher):
+            flags = f.targetoptions.get("fastmath", False)
+            assert flags is not True, f"kernels.{name}: fastmath=True implies nnan and ninf"
+            assert not {"nnan", "ninf", "fast"} & set(flags or ()), f"kernels.{name}: {sorted(flags)}"
+            checked += 1
+    assert checked >= 10

@@ -70,9 +70,16 @@ def test_shells_mixed_family(shared, tmp_path):
     folder = shared / "real" / "shells"
     result, _ = _run(folder, tmp_path / "r")
     names = [f.stem for f in sorted(folder.iterdir())]
-    _check_design(tmp_path / "r", result, names)
+    doc = _check_design(tmp_path / "r", result, names)
     # the coarse hood has no triple in the family window: it gets its own
     assert "04_lsopt_car6_hood_shell" in result["window"]["own"]
+    # and the design says so, per placement, as does the report's design table
+    sources = {n: pl["window_source"] for g in doc["grasps"] for n, pl in g["placements"].items()}
+    assert sources["04_lsopt_car6_hood_shell"] == "own"
+    assert sources == {n: "own" if n in result["window"]["own"] else "family" for n in names}
+    rows = pq.read_table(tmp_path / "r" / "design.parquet").to_pydict()
+    assert {(p, w) for p, w in zip(rows["part"], rows["window_source"])} == set(sources.items())
+    assert "window_source" in (tmp_path / "r" / "report.html").read_text()
     table = pq.read_table(tmp_path / "r" / "parts.parquet").to_pydict()
     i = table["part"].index("03_ncac_taurus_wheel_rim_shell")
     assert table["nonmanifold_edges"][i] == 168
