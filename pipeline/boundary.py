@@ -34,6 +34,22 @@ def face_geometry(vertices, faces):
     return tri.mean(axis=1), normals, norm / 2.0
 
 
+def slivers(vertices, faces):
+    """Triangles with three distinct corners and (numerically) no area: a collinear
+    sliver, the usual T-vertex fix-up in CAD-exported meshes. They stay in the mesh, so
+    the adjacency is the one the file gives (the paper's: a sliver has its 3 neighbours),
+    and are never part of the band: a clamp cannot sit on a triangle with no normal.
+
+    Returns
+    -------
+    (f,) bool
+    """
+    tri = vertices[faces]
+    size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 1.0
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+    return area <= 1e-12 * (size or 1.0) ** 2
+
+
 def adjacency(faces):
     """Edge-sharing adjacency of triangles.
 
@@ -107,6 +123,9 @@ def band(part, m, zones=(), log=None):
     ``zones`` are the forbidden zones that apply to this part; ``log`` (optional) is told
     how many band triangles they removed.
 
+    The layers are labelled on the mesh as given (zero-area slivers included, so one
+    never makes a fake boundary inside the sheet); slivers are then left out of the band.
+
     Raises
     ------
     InputError
@@ -118,7 +137,7 @@ def band(part, m, zones=(), log=None):
     if ok.any():
         layer[ok] = layers(faces[ok], m)
     centroids, normals, areas = face_geometry(part.vertices, faces)
-    keep = (layer > 0) & (areas > 0)
+    keep = (layer > 0) & (areas > 0) & ~slivers(part.vertices, faces)
     if not (layer == 1).any():
         raise InputError(
             f"{part.path}: the mesh is closed (no boundary edge), so it has no boundary band; "

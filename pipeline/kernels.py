@@ -27,7 +27,7 @@ MEASURES = {"paper": 0, "trace": 1}
 # LLVM fast-math flags of the kernels: contraction (fused multiply-add), reassociation,
 # reciprocals and signed zeros, but not nnan / ninf (the kernels use np.inf as "no
 # value" and compare against it, so the compiler may not assume it away) nor afn.
-FASTMATH = frozenset({"contract", "reassoc", "arcp", "nsz"})
+FASTMATH = {"contract", "reassoc", "arcp", "nsz"}
 BLOCK = 16      # third contacts are tested in blocks of consecutive (sorted) points
 SLACK = 1e-9    # bounds are compared with this relative slack, so float rounding of a
                 # bound can only keep a triple in the loop, never prune one

@@ -7,7 +7,8 @@ triangles that share an edge are adjacent, and faces of a CAD model that share a
 are stitched. A closed mesh is a solid: a thin one is reduced to its larger skin
 (:mod:`pipeline.sheet`), a thick one is refused. A face id is the triangle's index in
 the part's sheet (the file's triangle order, or the mesher's, less any rim triangles and
-any degenerate or duplicate triangles, which are dropped and counted).
+any collapsed or duplicate triangles, which are dropped and counted; zero-area slivers
+stay in the mesh, counted, and out of the band).
 """
 import hashlib
 import json
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import cad, sheet
+from .boundary import slivers
 from .errors import InputError
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
@@ -182,23 +184,22 @@ def load(path, cfg=None, cache=None):
         vertices, faces = _read_mesh(path, units)
     vertices, faces = merge_vertices(vertices, faces)
     source_triangles = len(faces)
-    # triangles with no surface: a repeated corner or zero area (degenerate), or the same
-    # three corners as an earlier one (duplicate); they are dropped and counted
-    tri = vertices[faces]
-    size = float(np.ptp(vertices, axis=0).max()) or 1.0
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
-    degenerate = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    degenerate |= area <= 1e-12 * size * size
+    # a repeated corner (collapsed: at most one real edge) or the same three corners as
+    # an earlier triangle (duplicate) is dropped and counted; a zero-area sliver with three
+    # distinct corners stays, so the adjacency stays the file's (boundary.slivers)
+    collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
     duplicate = np.ones(len(faces), dtype=bool)
     duplicate[np.unique(np.sort(faces, axis=1), axis=0, return_index=True)[1]] = False
-    duplicate &= ~degenerate
-    drop = degenerate | duplicate
-    if drop.all():
+    duplicate &= ~collapsed
+    drop = collapsed | duplicate
+    flat = slivers(vertices, faces) & ~drop
+    if (drop | flat).all():
         raise InputError(f"{path}: every triangle has zero area; there is no surface")
     faces = faces[~drop]
     if surface is not None:
         surface = surface[~drop]
-    repaired = {"degenerate_triangles": int(degenerate.sum()), "duplicate_triangles": int(duplicate.sum())}
+    repaired = {"degenerate_triangles": int(collapsed.sum()), "duplicate_triangles": int(duplicate.sum()),
+                "sliver_triangles": int(flat.sum())}
     kind, thickness = "open surface", float("nan")
     topology = sheet.topology(faces)
     if topology["boundary_edges"] == 0:
@@ -251,6 +252,7 @@ def table(parts):
             "boundary_loops": np.array([p.topology.get("boundary_loops", 0) for p in parts], dtype=np.int64),
             "degenerate_triangles": np.array([p.topology.get("degenerate_triangles", 0) for p in parts], dtype=np.int64),
             "duplicate_triangles": np.array([p.topology.get("duplicate_triangles", 0) for p in parts], dtype=np.int64),
+            "sliver_triangles": np.array([p.topology.get("sliver_triangles", 0) for p in parts], dtype=np.int64),
             "components": np.array([p.topology.get("components", 0) for p in parts], dtype=np.int64),
             "mesher": [p.mesher.get("mesher") for p in parts],
             "mesher_settings": [json.dumps({k: v for k, v in p.mesher.items()

@@ -119,10 +119,14 @@ def _run(parts_dir, files, out, cfg, log):
             log(f"parts: part {p.name}: {p.kind}, thickness {p.thickness_mm:.2f} mm (2V/A), "
                 f"{p.source_triangles} -> {len(p.faces)} triangles")
     for p in loaded:
-        bad = {k: p.topology.get(k, 0) for k in ("degenerate_triangles", "duplicate_triangles")}
-        if any(bad.values()):
+        bad = {k: p.topology.get(k, 0) for k in ("degenerate_triangles", "duplicate_triangles",
+                                                  "sliver_triangles")}
+        if bad["degenerate_triangles"] or bad["duplicate_triangles"]:
             warn(f"part {p.name}: dropped {bad['degenerate_triangles']} zero-area and "
                  f"{bad['duplicate_triangles']} duplicate triangles of {p.path}")
+        if bad["sliver_triangles"]:
+            warn(f"part {p.name}: {bad['sliver_triangles']} zero-area sliver triangles in {p.path} are kept "
+                 "for the adjacency (no fake boundary) and never hold a clamp")
     for name, size, ratio in parts.scale_outliers(loaded):
         warn(f"part {name}: its size ({size:.4g} mm across) is {ratio:.3g} x the family median; "
              "check its units (mesh.units for mesh files, the file's own units for CAD)")

@@ -7,7 +7,7 @@ import shutil
 
 import pyarrow.parquet as pq
 
-from pipeline import cli, session
+from pipeline import cli, parts, session
 
 NAMES = ["x'); drop table candidates; --", "-rf plate", "ünï cödé plate", "..dots..plate"]
 
@@ -122,3 +122,39 @@ def test_part_smaller_than_the_clamp_spacing(example_family, tmp_path, capsys):
     code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and "tiny" in err and "min_clamp_spacing" in err
+
+
+def test_a_zero_area_sliver_makes_no_inner_boundary(tmp_path):
+    """A 10 x 10 grid of 10 mm squares whose quad (p, q, r, s) at (50, 50) is split with a
+    collinear sliver (p, m, r), m the midpoint of p-r (a CAD T-vertex fix-up): the sheet
+    still has one boundary loop, no mid-sheet triangle is a boundary triangle, and the
+    sliver is in the mesh (counted) but not in the band."""
+    import numpy as np
+
+    from pipeline import boundary
+
+    n = 11
+    verts = [(10.0 * i, 10.0 * j, 0.0) for j in range(n) for i in range(n)]
+    vid = lambda i, j: j * n + i          # noqa: E731
+    faces = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            p, q, r, s = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
+            if (i, j) == (5, 5):
+                verts.append((55.0, 55.0, 0.0))
+                m = len(verts) - 1
+                faces += [(p, q, m), (m, q, r), (p, m, r), (p, r, s)]
+            else:
+                faces += [(p, q, r), (p, r, s)]
+    path = tmp_path / "grid.off"
+    path.write_text("OFF\n" + f"{len(verts)} {len(faces)} 0\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in verts)
+                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces))
+    part = parts.load(path)
+    assert part.topology["boundary_loops"] == 1
+    assert part.topology["sliver_triangles"] == 1
+    b = boundary.band(part, 1)
+    xy = np.column_stack([b["x"], b["y"]])
+    edge_distance = np.minimum(xy, 100.0 - xy).min(axis=1)
+    assert (edge_distance < 10.0).all(), xy[edge_distance >= 10.0]
+    sliver = faces.index((vid(5, 5), len(verts) - 1, vid(6, 6)))
+    assert sliver not in set(boundary.band(part, 10)["face"].tolist())
