@@ -49,6 +49,8 @@ class PartWindow:
     sample: np.ndarray = field(default=None, repr=False)
     valid_fraction: float = 1.0  # share of random triples that are valid grasps
     v_hi_used: float = 0.0       # upper edge of the counted range
+    key_min_part: int = 0        # tie key of v_min_part
+    beta_exceeded: int = 0       # > beta grasps kept: the part's top values tie (0: no)
 
 
 def _params(cfg):
@@ -156,11 +158,17 @@ def fill(w, cfg, v_hi):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
     w.triples, w.values = triples, values
     keys = tie_key(values, v_hi / (1 + TIE))
+    w.beta_exceeded = 0
     if len(values) > beta:
         thr = int(np.partition(keys, len(keys) - beta)[len(keys) - beta])
-        if (keys >= thr).sum() > beta:       # ties at the threshold: step above them
-            thr = int(np.min(keys[keys > thr])) if (keys > thr).any() else int(keys.max()) + 1
-        w.v_min_part = float(values[keys >= thr].min()) if (keys >= thr).any() else np.inf
+        if (keys >= thr).sum() > beta:
+            # ties at the threshold: step above them, unless the tied set is the part's
+            # top (nothing above it): then keep the whole tied set, beta exceeded
+            if (keys > thr).any():
+                thr = int(np.min(keys[keys > thr]))
+            else:
+                w.beta_exceeded = int((keys >= thr).sum())
+        w.v_min_part = float(values[keys >= thr].min())
         w.key_min_part = thr
     else:
         w.v_min_part = float(values.min()) if len(values) else v_hi
@@ -231,7 +239,7 @@ def window(bands, cfg, rng, log=print):
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
     summary = {"v_max": v_max, "q_max": v_top / v_max, "q_min": v_min / v_max, "v_hi": v_hi,
-               "v_top": v_top, "v_min": v_min, "key_min": key_min, "own": {}}
+               "v_top": v_top, "v_min": v_min, "key_min": key_min, "own": {}, "beta_exceeded": {}}
     for w in windows:
         if in_window(w.values, summary).any():
             continue
@@ -241,9 +249,14 @@ def window(bands, cfg, rng, log=print):
         w.v_hi_used = own_hi
         summary["own"][w.name] = {"v_top": w.v_max, "key_min": w.key_min_part,
                                   "q_min": w.v_min_part / v_max, "q_max": w.v_max / v_max}
+        if w.beta_exceeded:
+            summary["beta_exceeded"][w.name] = w.beta_exceeded
         log(f"quality: WARNING part {w.name}: no grasp in the family window "
             f"[{summary['q_min']:.4g}, {summary['q_max']:.4g}]; it gets its own window "
             f"[{w.v_min_part / v_max:.4g}, {w.v_max / v_max:.4g}] and only grasps of its own can serve it")
+    for w in windows:
+        if w.beta_exceeded and w.name not in summary["own"]:
+            summary["beta_exceeded"][w.name] = w.beta_exceeded
     return windows, summary
 
 

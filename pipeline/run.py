@@ -182,6 +182,9 @@ def _run(parts_dir, files, out, cfg, log):
         manifest.forget_from(["matches"])
         manifest.record("candidates", k_cand, summary=summary)
         seconds["candidates"] = time.perf_counter() - t
+    for name, n in summary.get("beta_exceeded", {}).items():
+        warn(f"part {name}: its top {n:,} grasps tie (one value, to 1e-10 of the window top), more than "
+             f"quality.beta = {cfg['quality']['beta']:,}; all of them are kept")
 
     con = sql.connect(memory_gib=cfg["matches"]["memory_gib"], spill_dir=out / ".spill")
     sql.view_parquet(con, "candidates", store.glob(out / "candidates"))

@@ -88,3 +88,38 @@ def test_exact_kernels_are_not_compiled_to_assume_away_inf_or_nan():
             assert not {"nnan", "ninf", "fast"} & set(flags or ()), f"kernels.{name}: {sorted(flags)}"
             checked += 1
     assert checked >= 10
+
+
+def _fan(path, radius, sides=12):
+    """A flat fan: a centre vertex and a regular polygon; every triangle is on the boundary."""
+    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
+    verts = [(0.0, 0.0, 0.0)] + [(float(radius * np.cos(t)), float(radius * np.sin(t)), 0.0) for t in a]
+    faces = [(0, 1 + i, 1 + (i + 1) % sides) for i in range(sides)]
+    path.write_text("OFF\n" + f"{len(verts)} {len(faces)} 0\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in verts)
+                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces))
+
+
+def test_ties_larger_than_beta_keep_the_tied_set(tmp_path):
+    """Two regular 12-gon fans 0.1 % apart, beta 3: each fan's best grasps are its 4
+    equilateral triangles, tied. The tied set is kept (beta exceeded, with a warning), no
+    part is left with no candidate, run.json is strict JSON, and the congruent parts
+    get their common grasp."""
+    import json
+
+    from pipeline import config, run
+
+    family = tmp_path / "fans"
+    family.mkdir()
+    _fan(family / "fan_a.off", 100.0)
+    _fan(family / "fan_b.off", 100.1)
+    out = tmp_path / "r"
+    cfg = config.load(None, ["quality.measure=trace", "quality.beta=3"])
+    result = run.run(family, out, cfg, log=lambda m: None)
+
+    def strict(x):
+        raise ValueError(f"not JSON: {x}")
+
+    doc = json.loads((out / "run.json").read_text(), parse_constant=strict)
+    assert all(n >= 4 for n in doc["candidates"].values()), doc["candidates"]
+    assert any("more than quality.beta = 3" in w for w in doc["warnings"])
+    assert result["common"] and result["grasps"] == 1
