@@ -40,10 +40,10 @@ def describe(result, out):
     elif result["common"]:
         n = result["grasps_common_to_all"]
         if result.get("matches_searched") == "contenders":
-            how = (f"{n:,} of the candidate grasps that could be the best serve all (matches.mode = cover; "
+            how = (f"{n:,} distinct grasps serve all among those that could be the best (matches.mode = cover; "
                    "--set matches.mode=full counts every one)")
         else:
-            how = f"{n:,} candidate grasps serve all"
+            how = f"{n:,} distinct grasps serve all"
         lines.append(f"common grasp for all {len(result['parts'])} parts ({how}; the best is the design)")
     else:
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")

@@ -140,7 +140,10 @@ def minimum_cover(sets, all_parts):
 
 
 def choose(con, all_parts):
-    """The cover: ``{"common": bool, "grasps": [set rows], "uncovered": [names]}``.
+    """The cover: ``{"common": bool, "grasps": [set rows], "uncovered": [names],
+    "n_common": int}``; ``n_common`` counts the distinct grasps common to all parts: the
+    candidates of the design's reference part that serve every part (each physical
+    grasp is one candidate of each part it serves, so it is counted once).
 
     Reads table ``cover`` (see :func:`served`).
     """
@@ -148,8 +151,10 @@ def choose(con, all_parts):
     all_parts = sorted(all_parts)
     common = [s for s in sets if len(s["parts"]) == len(all_parts)]
     if common:
-        n_common = con.execute("select count(*) from cover where n_parts = $1",
-                               [len(all_parts)]).fetchone()[0]
+        # distinct grasps: each physical grasp is a candidate of every part it serves,
+        # so the candidates of one part (the design's reference part) count each once
+        n_common = con.execute("select count(*) from cover where n_parts = $1 and part = $2",
+                               [len(all_parts), common[0]["part"]]).fetchone()[0]
         return {"common": True, "grasps": [common[0]], "uncovered": [], "n_common": n_common}
     chosen = minimum_cover(sets, all_parts)
     if chosen is None:

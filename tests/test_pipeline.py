@@ -125,3 +125,28 @@ def test_bad_input(example_family, tmp_path, capsys):
     assert code == 2 and "quality.measure" in err
     after = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before
+
+
+def test_common_grasps_are_counted_once(example_family, tmp_path):
+    """A part and a rigidly moved copy of it: every grasp of the one is a grasp of the
+    other, found from both sides; it is one grasp, so the count is at most one part's
+    candidates (not the reference rows of both parts)."""
+    family = tmp_path / "family"
+    family.mkdir()
+    src = trimesh.load(example_family / "plate_hole.stl", process=False)
+    trimesh.Trimesh(src.vertices, src.faces, process=False).export(family / "plate.ply")
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    v = src.vertices @ q.T + rng.uniform(-500, 500, 3)
+    lines = ["OFF", f"{len(v)} {len(src.faces)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
+    lines += [f"3 {a} {b} {c}" for a, b, c in src.faces]
+    (family / "moved.off").write_text("\n".join(lines) + "\n")
+    result = _run(family, tmp_path / "r", [*FAST, "matches.mode=full"])
+    assert result["common"]
+    import duckdb
+    both = duckdb.connect().execute("select count(*) from read_parquet($1) where n_parts = 2",
+                                    [str(tmp_path / "r" / "cover.parquet")]).fetchall()[0][0]
+    n = result["grasps_common_to_all"]
+    assert 0 < n <= min(result["candidates"].values())
+    assert both > 1.5 * n          # both parts' rows: each grasp found from both sides
