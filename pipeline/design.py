@@ -7,13 +7,20 @@ The gripper frame is the grasp frame of the reference grasp (see
 mesh and checks, for every placement: the faces exist and each point is that face's
 centroid (on the surface), the transform is rigid, every contact-to-contact distance is
 within tolerance of the gripper's, and every clamp axis lies in the friction cone.
+
+Per clamp the design also gives its approach direction on every part (how it slides
+onto the sheet edge) and whether it needs a rotary degree of freedom (:func:`approaches`).
 """
 import math
 
 import numpy as np
 
-from . import boundary, features, parts
+import pyarrow as pa
+
+from . import boundary, features, parts, sheet
 from .errors import VerificationError
+
+ROTARY_DEG = 30.0   # a clamp whose approach directions spread more needs a rotary DoF
 
 
 def _axis_angle_deg(a, b):
@@ -33,6 +40,118 @@ def placement(mesh_part, faces):
     transform[:3, :3] = rot
     transform[:3, 3] = -rot @ origin
     return centroids, normals, transform
+
+
+def approach_directions(part, points, normals):
+    """Outward in-plane direction from each contact to its nearest boundary edge.
+
+    Parameters
+    ----------
+    part : pipeline.parts.Part
+    points, normals : (3, 3) float64
+        Contacts and unit normals, part frame.
+
+    Returns
+    -------
+    (3, 3) float64
+        Unit directions (zero rows when the part has no boundary).
+    """
+    edge_id, count = sheet.edges(part.faces)
+    pairs = part.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
+    ends = pairs[first][count == 1]
+    out = np.zeros((len(points), 3))
+    if len(ends) == 0:
+        return out
+    a, b = part.vertices[ends[:, 0]], part.vertices[ends[:, 1]]
+    ab = b - a
+    for k, (p, n) in enumerate(zip(points, normals)):
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        near = a + t[:, None] * ab
+        d = near[np.argmin(np.linalg.norm(near - p, axis=1))] - p
+        d = d - np.dot(d, n) * n                                   # in the sheet's plane
+        if np.linalg.norm(d) > 1e-12:
+            out[k] = d / np.linalg.norm(d)
+    return out
+
+
+def _angle(u, v):
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(u, v))))))
+
+
+def approaches(grasp, loaded):
+    """Approach directions of a grasp's clamps, set into the grasp (gripper frame).
+
+    Per placement ``approach`` (3, 3): the way each clamp slides onto the sheet edge on
+    that part, the outward in-plane normal of the boundary edge nearest the contact; per
+    grasp ``approach_spread_deg`` (3): the largest angle between a clamp's approach
+    directions over the parts, and ``rotary_dof`` (3): whether that spread exceeds
+    ``ROTARY_DEG`` (the paper's observation: a contact on the outer boundary of one part
+    and an inner one of another needs a rotary degree of freedom).
+    """
+    for name, pl in grasp["placements"].items():
+        r = np.array(pl["transform"])[:3, :3]
+        d = approach_directions(loaded[name], np.array(pl["points"]), np.array(pl["normals"]))
+        pl["approach"] = (d @ r.T).tolist()
+    spread = []
+    for k in range(3):
+        dirs = [np.array(pl["approach"][k]) for pl in grasp["placements"].values()]
+        dirs = [u for u in dirs if np.linalg.norm(u) > 0]
+        spread.append(max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0))
+    grasp["approach_spread_deg"] = spread
+    grasp["rotary_dof"] = [s > ROTARY_DEG for s in spread]
+
+
+def lookups(con, chosen):
+    """The rows the design needs from the run's tables (views ``candidates``, ``matches``).
+
+    Returns
+    -------
+    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q)
+    matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
+    """
+    needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
+    cand_rows, match_rows = {}, {}
+    for g in chosen["grasps"]:
+        for r in con.execute(
+                "select match_part, match_candidate, match_view, match_q from matches "
+                "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
+            match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
+            needed.add((r[0], r[1]))
+    for part, cand in needed:
+        cand_rows[(part, cand)] = con.execute(
+            "select face_0, face_1, face_2, q from candidates where part = $1 and candidate = $2",
+            [part, cand]).fetchone()
+    return cand_rows, match_rows
+
+
+def table(doc):
+    """The design as rows (``design.parquet``): one per grasp, part and clamp."""
+    rows = {k: [] for k in ("grasp", "part", "window_source", "clamp", "face", "q", "x", "y", "z",
+                            "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg",
+                            "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof")}
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            for k in range(3):
+                rows["grasp"].append(gi)
+                rows["part"].append(name)
+                rows["window_source"].append(pl["window_source"])
+                rows["clamp"].append(k)
+                rows["face"].append(pl["faces"][k])
+                rows["q"].append(g["quality"][name])
+                for a, v in zip("xyz", pl["points"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("gx", "gy", "gz"), g["contacts"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("ax", "ay", "az"), g["axes"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("approach_x", "approach_y", "approach_z"), pl["approach"][k]):
+                    rows[a].append(v)
+                rows["distance_error"].append(pl["distance_error"][k])
+                rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
+                rows["approach_spread_deg"].append(g["approach_spread_deg"][k])
+                rows["rotary_dof"].append(g["rotary_dof"][k])
+    return pa.table(rows)
 
 
 def build(cover, candidates, matches, loaded, cfg, own_windows=()):
@@ -78,7 +197,7 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
                 "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(3)],
             }
             quality[name] = float(q)
-        grasps.append({
+        grasp = {
             "parts": list(g["parts"]),
             "reference": {"part": ref_part, "candidate": int(ref_cand)},
             "worst_q": float(g["worst_q"]),
@@ -86,7 +205,9 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
             "contacts": contacts.tolist(),
             "axes": axes.tolist(),
             "placements": places,
-        })
+        }
+        approaches(grasp, loaded)
+        grasps.append(grasp)
     return {
         "units": "mm",
         "config": cfg,

@@ -5,11 +5,8 @@ PNG figures, for a tooling engineer to inspect a design.
 * Fig. 7: the VBQM distribution of every part with the search window;
 * Fig. 8: every chosen grasp in 3D on every part it serves: clamp positions and axes;
 * the design table: contacts and axes in the gripper frame, and per part and clamp the
-  distance error, the axis angle, the approach direction (in the gripper frame: the way
-  the clamp slides onto the sheet edge, the outward in-plane normal of the nearest
-  boundary edge) and whether that clamp needs a rotary degree of freedom (its approach
-  directions over the parts spread by more than ``ROTARY_DEG``; the paper's observation
-  when contacts sit on the outer boundary of one part and an inner one of another).
+  distance error, the axis angle, the approach direction and whether that clamp needs a
+  rotary degree of freedom (computed by the design stage, :func:`pipeline.design.approaches`).
 
 Figures are embedded as data URIs: the page needs no network and no other file.
 """
@@ -21,67 +18,22 @@ from pathlib import Path
 
 import numpy as np
 
-from . import figures, sheet, store
-
-ROTARY_DEG = 30.0
+from . import design, figures, store
 
 
-def approach_directions(part, points, normals):
-    """Outward in-plane direction from each contact to its nearest boundary edge.
-
-    Parameters
-    ----------
-    part : pipeline.parts.Part
-    points, normals : (3, 3) float64
-        Contacts and unit normals, part frame.
-
-    Returns
-    -------
-    (3, 3) float64
-        Unit directions (zero rows when the part has no boundary).
-    """
-    edge_id, count = sheet.edges(part.faces)
-    pairs = part.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
-    ends = pairs[first][count == 1]
-    out = np.zeros((len(points), 3))
-    if len(ends) == 0:
-        return out
-    a, b = part.vertices[ends[:, 0]], part.vertices[ends[:, 1]]
-    ab = b - a
-    for k, (p, n) in enumerate(zip(points, normals)):
-        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
-        near = a + t[:, None] * ab
-        d = near[np.argmin(np.linalg.norm(near - p, axis=1))] - p
-        d = d - np.dot(d, n) * n                                   # in the sheet's plane
-        if np.linalg.norm(d) > 1e-12:
-            out[k] = d / np.linalg.norm(d)
-    return out
-
-
-def _angle(u, v):
-    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(u, v))))))
-
-
-def clamp_table(doc, loaded):
-    """Rows of the design table: one per grasp, part and clamp, with approach directions."""
+def clamp_table(doc):
+    """Rows of the design table: one per grasp, part and clamp (approach directions and
+    rotary DoF come from the design, :func:`pipeline.design.approaches`)."""
     rows = []
     for gi, g in enumerate(doc["grasps"]):
-        approach = {}
-        for name, pl in g["placements"].items():
-            r = np.array(pl["transform"])[:3, :3]
-            d = approach_directions(loaded[name], np.array(pl["points"]), np.array(pl["normals"]))
-            approach[name] = d @ r.T
         for k in range(3):
-            dirs = [approach[n][k] for n in approach if np.linalg.norm(approach[n][k]) > 0]
-            spread = max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0)
             for name, pl in g["placements"].items():
                 rows.append({
                     "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
                     "contact": g["contacts"][k], "axis": g["axes"][k],
                     "distance_error": pl["distance_error"][k], "axis_angle_deg": pl["axis_angle_deg"][k],
-                    "approach": approach[name][k].tolist(), "approach_spread_deg": spread,
-                    "rotary_dof": spread > ROTARY_DEG,
+                    "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
+                    "rotary_dof": g["rotary_dof"][k],
                 })
     return rows
 
@@ -234,7 +186,7 @@ def write(out, loaded, result, doc):
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
         "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
         "nonmanifold_edges", "components", "units"]) + "</section>")
-    rows = clamp_table(doc, by_name) if doc["grasps"] else []
+    rows = clamp_table(doc) if doc["grasps"] else []
     if doc["grasps"]:
         html_g = []
         for gi, g in enumerate(doc["grasps"]):
@@ -255,7 +207,7 @@ def write(out, loaded, result, doc):
         sections.append("<section><h2>Design (gripper frame, mm)</h2>"
                         "<p>Approach: the direction, in the gripper frame, from which each clamp slides "
                         f"onto the sheet edge on that part. A clamp whose approach directions spread by more "
-                        f"than {ROTARY_DEG:.0f} deg over the parts needs a rotary degree of freedom.</p>"
+                        f"than {design.ROTARY_DEG:.0f} deg over the parts needs a rotary degree of freedom.</p>"
                         + "".join(html_g) + "</section>")
     fig6, fig7 = [], []
     for p in loaded:

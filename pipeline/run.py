@@ -209,23 +209,12 @@ def _run(parts_dir, files, out, cfg, log):
     seconds["cover"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
-    cand_rows, match_rows = {}, {}
-    for g in chosen["grasps"]:
-        for r in con.execute(
-                "select match_part, match_candidate, match_view, match_q from matches "
-                "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
-            match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
-            needed.add((r[0], r[1]))
-    for part, cand in needed:
-        row = con.execute("select face_0, face_1, face_2, q from candidates where part = $1 and candidate = $2",
-                          [part, cand]).fetchone()
-        cand_rows[(part, cand)] = row
+    cand_rows, match_rows = design.lookups(con, chosen)
     doc = design.build(chosen, cand_rows, match_rows, {p.name: p for p in loaded}, cfg,
                        own_windows=summary.get("own", {}))
     checked = design.verify(doc, {p.name: p.path for p in loaded}, cfg)
     store.write_text(json.dumps(doc, indent=1), out / "design.json")
-    store.write_table(design_table(doc), out / "design.parquet")
+    store.write_table(design.table(doc), out / "design.parquet")
     seconds["design"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t_all
     con.close()
@@ -256,27 +245,3 @@ def _run(parts_dir, files, out, cfg, log):
     manifest.record("complete", k_family)
     result["unchanged"] = False
     return result
-
-
-def design_table(doc):
-    """The design as rows: one per grasp, part and clamp."""
-    rows = {k: [] for k in ("grasp", "part", "window_source", "clamp", "face", "q", "x", "y", "z",
-                            "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg")}
-    for gi, g in enumerate(doc["grasps"]):
-        for name, pl in g["placements"].items():
-            for k in range(3):
-                rows["grasp"].append(gi)
-                rows["part"].append(name)
-                rows["window_source"].append(pl["window_source"])
-                rows["clamp"].append(k)
-                rows["face"].append(pl["faces"][k])
-                rows["q"].append(g["quality"][name])
-                for a, v in zip("xyz", pl["points"][k]):
-                    rows[a].append(v)
-                for a, v in zip(("gx", "gy", "gz"), g["contacts"][k]):
-                    rows[a].append(v)
-                for a, v in zip(("ax", "ay", "az"), g["axes"][k]):
-                    rows[a].append(v)
-                rows["distance_error"].append(pl["distance_error"][k])
-                rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
-    return pa.table(rows)

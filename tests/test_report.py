@@ -45,3 +45,28 @@ def test_report_in_headless_chromium(plates_run, tmp_path):
     assert not re.search(r"CONSOLE.*(Error|Uncaught)", proc.stderr)
     for name in examples.SHAPES:
         assert name in proc.stdout
+
+
+def test_design_carries_approach_directions_and_rotary_dof(plates_run):
+    """The design stage (not only the report) gives, per clamp and part, the approach
+    direction: a unit vector in the sheet's plane at the contact (perpendicular to the
+    clamp's normal there), and per clamp whether a rotary DoF is needed."""
+    import json
+
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    doc = json.loads((plates_run / "design.json").read_text())
+    rows = pq.read_table(plates_run / "design.parquet").to_pylist()
+    for gi, g in enumerate(doc["grasps"]):
+        assert len(g["approach_spread_deg"]) == 3 and len(g["rotary_dof"]) == 3
+        assert g["rotary_dof"] == [s > 30.0 for s in g["approach_spread_deg"]]
+        for name, pl in g["placements"].items():
+            r = np.array(pl["transform"])[:3, :3]
+            for k in range(3):
+                a = np.array(pl["approach"][k])
+                assert abs(np.linalg.norm(a) - 1) < 1e-9
+                assert abs(a @ (r @ np.array(pl["normals"][k]))) < 1e-9
+                row = next(x for x in rows if x["grasp"] == gi and x["part"] == name and x["clamp"] == k)
+                assert np.allclose([row["approach_x"], row["approach_y"], row["approach_z"]], a)
+                assert row["rotary_dof"] == g["rotary_dof"][k]
