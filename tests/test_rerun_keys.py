@@ -1,0 +1,77 @@
+"""A rerun into a run folder with one config key changed gives the outputs of a fresh
+run with that key: every cache key covers what its stage reads. The keys are walked
+from the config defaults, so a new key is covered too (it needs an entry in OTHER)."""
+import copy
+import json
+import shutil
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import config, run
+
+BASE = ["quality.beta=5000"]
+# another valid value for every key of the stages that cache (a new key must be added)
+OTHER = {
+    "boundary.layers": 4,
+    "boundary.forbidden": [{"part": "*", "sphere": [200.0, 150.0, 0.0, 40.0]}],
+    "quality.measure": "paper",
+    "quality.beta": 4000,
+    "quality.histogram_bins": 4096,
+    "quality.sample_size": 200000,
+    "quality.seed": 1,
+    "candidates.min_clamp_spacing": 60.0,
+    "candidates.min_height_ratio": 0.1,
+    "candidates.max_memory_gib": 5.0,
+    "matches.distance_tolerance": 0.04,
+    "matches.friction": 0.5,
+    "matches.mode": "full",
+    "matches.bins_per_range": 3,
+    "matches.memory_gib": 3.0,
+}
+KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches") for k in config.DEFAULTS[s]]
+# every table a stage after parts writes, with the columns that order its rows
+TABLES = {"boundary": ["part", "face"], "quality/window.parquet": ["part"],
+          "candidates": ["part", "candidate"], "matches.parquet": ["part", "candidate", "match_part"],
+          "cover.parquet": ["part", "candidate"], "design.parquet": ["grasp", "part", "clamp"]}
+
+
+def _outputs(out):
+    got = {name: pq.read_table(out / name, partitioning=None).sort_by([(c, "ascending") for c in order])
+           for name, order in TABLES.items()}
+    got["design"] = json.loads((out / "design.json").read_text())["grasps"]
+    return got
+
+
+def _assert_same(a, b, key):
+    for name in a:
+        if name == "design":
+            assert a[name] == b[name], f"{key}: design.json differs"
+        else:
+            assert a[name].equals(b[name]), f"{key}: {name} differs ({a[name].num_rows} vs {b[name].num_rows} rows)"
+
+
+@pytest.fixture(scope="module")
+def base_run(example_family, tmp_path_factory):
+    out = tmp_path_factory.mktemp("base") / "r"
+    run.run(example_family, out, config.load(None, BASE), log=lambda m: None)
+    return out
+
+
+def test_every_key_has_another_value():
+    assert sorted(KEYS) == sorted(OTHER), "give each new config key another valid value in OTHER"
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_rerun_with_a_key_changed_equals_a_fresh_run(example_family, base_run, tmp_path, key):
+    section, name = key.split(".")
+    cfg = config.load(None, BASE)
+    assert OTHER[key] != cfg[section][name]
+    cfg[section][name] = copy.deepcopy(OTHER[key])
+    config.validate(cfg)
+    rerun = tmp_path / "rerun"
+    shutil.copytree(base_run, rerun)
+    run.run(example_family, rerun, cfg, log=lambda m: None)
+    fresh = tmp_path / "fresh"
+    run.run(example_family, fresh, copy.deepcopy(cfg), log=lambda m: None)
+    _assert_same(_outputs(rerun), _outputs(fresh), key)
