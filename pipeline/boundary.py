@@ -15,23 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import InputError
-
-
-def face_geometry(vertices, faces):
-    """Centroids, unit normals and areas.
-
-    Returns
-    -------
-    centroids : (f, 3) float64
-    normals : (f, 3) float64
-        Unit normals; zero rows for zero-area triangles.
-    areas : (f,) float64
-    """
-    tri = vertices[faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
-    return tri.mean(axis=1), normals, norm / 2.0
+from .geometry import face_geometry, side_pairs
 
 
 def slivers(vertices, faces):
@@ -65,7 +49,7 @@ def adjacency(faces):
         How many of each triangle's three edges it shares with another triangle.
     """
     f = len(faces)
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 3, 2), axis=2).reshape(-1, 2)
+    edges = np.sort(side_pairs(faces), axis=2).reshape(-1, 2)
     _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
     edge_id = edge_id.reshape(-1)
     owner = np.repeat(np.arange(f), 3)

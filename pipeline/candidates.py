@@ -14,10 +14,6 @@ import pyarrow as pa
 
 from . import features, quality
 
-FEATURE_COLUMNS = ["side_0", "side_1", "side_2", "polar_0", "azimuth_0",
-                   "polar_1", "azimuth_1", "polar_2", "azimuth_2"]
-
-
 def bin_width(cfg):
     """Log-width of a side bin: a candidate's match range split in ``matches.bins_per_range``."""
     tol = cfg["matches"]["distance_tolerance"]

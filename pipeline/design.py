@@ -17,8 +17,9 @@ import numpy as np
 
 import pyarrow as pa
 
-from . import boundary, features, parts, sheet
+from . import features, parts, sheet
 from .errors import VerificationError
+from .geometry import face_geometry, side_pairs
 
 ROTARY_DEG = 30.0   # a clamp whose approach directions spread more needs a rotary DoF
 
@@ -34,7 +35,7 @@ def _pair_distances(p):
 
 def placement(mesh_part, faces):
     """Labelled contacts of a part: points and normals of ``faces`` and the part->grasp transform."""
-    centroids, normals, _ = boundary.face_geometry(mesh_part.vertices, mesh_part.faces[faces])
+    centroids, normals, _ = face_geometry(mesh_part.vertices, mesh_part.faces[faces])
     rot, origin = features.frame(centroids)
     transform = np.eye(4)
     transform[:3, :3] = rot
@@ -57,7 +58,7 @@ def approach_directions(part, points, normals):
         Unit directions (zero rows when the part has no boundary).
     """
     edge_id, count = sheet.edges(part.faces)
-    pairs = part.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    pairs = side_pairs(part.faces).reshape(-1, 2)
     first = np.unique(edge_id.reshape(-1), return_index=True)[1]
     ends = pairs[first][count == 1]
     out = np.zeros((len(points), 3))

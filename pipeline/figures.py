@@ -66,4 +66,4 @@ def boundary_band(part, band, path):
 
 def boundary_path(out, name):
     """``out/figures/boundary/<part>.png``, the part name quoted as in the partitions."""
-    return Path(out) / "figures" / "boundary" / (store.part_dir(name)[len("part="):] + ".png")
+    return Path(out) / "figures" / "boundary" / (store.part_name(name) + ".png")

@@ -10,8 +10,9 @@ third contact ``k`` once ``i, j`` are fixed):
    ``[v_lo, v_hi]`` into ``nbins`` equal bins. The row histograms give the exact window
    (eqs. 6-8) and an exact upper bound of how many rows the fill can write, so it can
    allocate before it runs.
-3. :func:`fill_pass` writes the triples whose bin lies in ``[bin_lo, bin_hi]`` and
-   whose value is ``<= v_hi`` into each row's own slice (count, prefix-sum, fill).
+3. :func:`fill_pass` writes the triples whose bin is ``>= bin_lo`` (the top of the
+   counted range) and whose value is ``<= v_hi`` into each row's own slice (count,
+   prefix-sum, fill).
 
 A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
 near-collinear: the height onto its longest side is ``>= height_ratio`` times that

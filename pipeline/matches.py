@@ -50,7 +50,7 @@ Both give the same design (``tests/test_matches.py``).
 import math
 import time
 
-from . import sql
+from . import sql, store
 from .candidates import bin_width
 
 MODES = ("cover", "full")
@@ -86,6 +86,7 @@ def _rounds(con, p, log, level):
         hits = sql.materialise(con, "hits", "match/13_hits",
                                {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"]})
         con.execute("insert into found select * from hits").fetchall()
+        store.kill_point(f"matches:level {level} round {rounds + 1}")
         still = sql.materialise(con, "still_open", "match/14_still_open", {"hi": hi})
         con.execute("drop table open").fetchall()
         con.execute("alter table still_open rename to open").fetchall()

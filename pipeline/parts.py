@@ -126,7 +126,7 @@ def _read_cad(path, sha, cfg, cache=None):
     if key in _CAD_CACHE:
         return _CAD_CACHE[key]
     tag = hashlib.sha256((sha + settings).encode()).hexdigest()[:16]
-    file = None if cache is None else Path(cache) / f"{store.part_dir(Path(path).stem)[5:]}-{tag}.parquet"
+    file = None if cache is None else Path(cache) / f"{store.part_name(Path(path).stem)}-{tag}.parquet"
     if file is not None and file.exists():
         t = pq.read_table(file)
         v = np.column_stack([t[c].to_numpy() for c in ("x", "y", "z")])
@@ -141,7 +141,7 @@ def _read_cad(path, sha, cfg, cache=None):
             table = pa.table({"x": corners[:, 0], "y": corners[:, 1], "z": corners[:, 2],
                               "surface": np.repeat(surface, 3)})
             table = table.replace_schema_metadata({"smcog": json.dumps(meta)})
-            for old in Path(cache).glob(f"{store.part_dir(Path(path).stem)[5:]}-*.parquet"):
+            for old in Path(cache).glob(f"{store.part_name(Path(path).stem)}-*.parquet"):
                 old.unlink(missing_ok=True)
             store.write_table(table, file)
     if len(_CAD_CACHE) > 64:

@@ -201,7 +201,7 @@ def write(out, loaded, result, doc):
                               "approach_spread_deg",
                               "rotary_dof"]))
             for name, pl in g["placements"].items():
-                path = out / "figures" / "grasps" / f"{gi}-{store.part_dir(name)[5:]}.png"
+                path = out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png"
                 grasp_figure(by_name[name], pl, gi, path)
                 html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
         sections.append("<section><h2>Design (gripper frame, mm)</h2>"
@@ -215,7 +215,7 @@ def write(out, loaded, result, doc):
         if b.exists():
             fig6.append(f"<h4>{html.escape(p.name)}</h4>" + _img(b, f"boundary band of {p.name}"))
         if p.name in window:
-            path = out / "figures" / "quality" / f"{store.part_dir(p.name)[5:]}.png"
+            path = out / "figures" / "quality" / f"{store.part_name(p.name)}.png"
             mine = hist["part"] == p.name
             quality_figure(p.name, {c: v[mine] for c, v in hist.items()}, window[p.name], path)
             fig7.append(f"<h4>{html.escape(p.name)}</h4>" + _img(path, f"VBQM distribution of {p.name}"))

@@ -16,8 +16,12 @@
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
 
-A stage already recorded in the manifest with the same input key is read back, not
-recomputed, so a killed run picks up where it stopped.
+The pipeline is the table :data:`STAGES`: each stage declares its name, the stages it
+needs, the config keys it reads and its outputs, and its key (recorded in the manifest)
+is derived from those alone (:func:`stage_key`). One loop runs each stage, or reads it
+back when the manifest records it complete with the same key and its outputs exist, and
+times it; so a killed run picks up where it stopped and a changed key recomputes exactly
+the stages that read it and those after them.
 """
 import fcntl
 import hashlib
@@ -27,7 +31,9 @@ import resource
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import duckdb
 import numpy as np
@@ -43,6 +49,291 @@ def _key(*items):
 
 def peak_rss_gib():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+@dataclass
+class Context:
+    """What the stages of one run share: inputs, the config, and what each produced."""
+
+    parts_dir: Path
+    files: list
+    out: Path
+    cfg: dict
+    log: Callable
+    shas: list = None
+    loaded: list = None
+    bands: dict = None
+    windows: list = None          # quality's in-memory product (None when read back)
+    summary: dict = None          # the window (V_max, Q_max, Q_min, own windows)
+    join: dict = None             # the join's statistics (mode, searched)
+    chosen: dict = None           # the cover
+    doc: dict = None              # the design document
+    checked: int = 0              # placements verified
+    seconds: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    t_all: float = field(default_factory=time.perf_counter)
+    before_writing: Callable = None   # set per stage: forget its record (and later ones)
+    _con: object = None
+
+    @property
+    def names(self):
+        return [p.name for p in self.loaded]
+
+    def warn(self, message):
+        self.warnings.append(message)
+        self.log("WARNING " + message)
+
+    def con(self):
+        """The run's DuckDB connection with views ``candidates`` and (once written) ``matches``."""
+        if self._con is None:
+            self._con = sql.connect(memory_gib=self.cfg["matches"]["memory_gib"], spill_dir=self.out / ".spill")
+            sql.view_parquet(self._con, "candidates", store.glob(self.out / "candidates"))
+            if (self.out / "matches.parquet").exists() and self.join is not None:
+                sql.view_parquet(self._con, "matches", str(self.out / "matches.parquet"))
+        return self._con
+
+    def close(self):
+        if self._con is not None:
+            self._con.close()
+            self._con = None
+        shutil.rmtree(self.out / ".spill", ignore_errors=True)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One row of the stage table.
+
+    ``keys`` are config keys (``section`` for a whole section, or ``section.key``);
+    ``outputs`` are paths in the run folder (a ``{part}`` in one is each part's name);
+    ``run`` computes and writes them (calling ``ctx.before_writing()`` first) and returns
+    what the manifest keeps; ``load`` reads a complete stage back from the run folder and
+    the manifest's record.
+    """
+
+    name: str
+    needs: tuple
+    keys: tuple
+    outputs: tuple
+    run: Callable
+    load: Callable
+
+
+def _config_values(cfg, keys):
+    values = {}
+    for k in keys:
+        section, _, name = k.partition(".")
+        values[k] = cfg[section] if not name else cfg[section][name]
+    return values
+
+
+def stage_key(stage, ctx, keys_so_far):
+    """The key of a stage: its name, the keys of the stages it needs, the config values
+    it reads, and (for the parts) every file's name and content. Nothing else."""
+    inputs = [[f.stem, sha] for f, sha in zip(ctx.files, ctx.shas)] if stage.name == "parts" else []
+    return _key(stage.name, [keys_so_far[n] for n in stage.needs], _config_values(ctx.cfg, stage.keys), inputs)
+
+
+def _outputs_exist(stage, ctx):
+    for o in stage.outputs:
+        paths = ([ctx.out / o.format(part=store.part_name(n)) for n in ctx.names] if "{part}" in o
+                 else [ctx.out / o])
+        if not all(p.exists() for p in paths):
+            return False
+    return True
+
+
+# --- the stages ------------------------------------------------------------------------
+
+def _load_parts(ctx):
+    ctx.loaded = [parts.load(f, ctx.cfg, cache=ctx.out / "meshes") for f in ctx.files]
+    ctx.log(f"parts: {len(ctx.loaded)} parts from {ctx.parts_dir}")
+    for p in ctx.loaded:
+        if p.kind != "open surface":
+            ctx.log(f"parts: part {p.name}: {p.kind}, thickness {p.thickness_mm:.2f} mm (2V/A), "
+                    f"{p.source_triangles} -> {len(p.faces)} triangles")
+    for p in ctx.loaded:
+        bad = {k: p.topology.get(k, 0) for k in ("degenerate_triangles", "duplicate_triangles", "sliver_triangles")}
+        if bad["degenerate_triangles"] or bad["duplicate_triangles"]:
+            ctx.warn(f"part {p.name}: dropped {bad['degenerate_triangles']} zero-area and "
+                     f"{bad['duplicate_triangles']} duplicate triangles of {p.path}")
+        if bad["sliver_triangles"]:
+            ctx.warn(f"part {p.name}: {bad['sliver_triangles']} zero-area sliver triangles in {p.path} are kept "
+                     "for the adjacency (no fake boundary) and never hold a clamp")
+    for name, size, ratio in parts.scale_outliers(ctx.loaded):
+        ctx.warn(f"part {name}: its size ({size:.4g} mm across) is {ratio:.3g} x the family median; "
+                 "check its units (mesh.units for mesh files, the file's own units for CAD)")
+
+
+def _parts(ctx):
+    _load_parts(ctx)
+    ctx.before_writing()
+    store.write_table(parts.table(ctx.loaded), ctx.out / "parts.parquet")
+    return {}
+
+
+def _parts_back(ctx, record):
+    _load_parts(ctx)          # the meshes are needed in memory (CAD tessellations are cached)
+
+
+def _bands(ctx):
+    zones = ctx.cfg["boundary"]["forbidden"]
+    for z in zones:
+        if z["part"] != "*" and z["part"] not in ctx.names:
+            ctx.warn(f"forbidden zone for part {z['part']!r}: no such part in {ctx.parts_dir}")
+    ctx.bands = {}
+    for p in ctx.loaded:
+        mine = [z for z in zones if z["part"] in ("*", p.name)]
+        ctx.bands[p.name] = boundary.band(p, ctx.cfg["boundary"]["layers"], mine, log=ctx.log)
+    for n, b in ctx.bands.items():
+        ctx.log(f"boundary: part {n}: {len(b['face'])} band triangles")
+
+
+def _boundary(ctx):
+    _bands(ctx)
+    ctx.before_writing()
+    store.write_partitioned({n: pa.table(b) for n, b in ctx.bands.items()}, ctx.out / "boundary")
+    for p in ctx.loaded:
+        figures.boundary_band(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
+    return {}
+
+
+def _boundary_back(ctx, record):
+    _bands(ctx)               # cheap, and the warnings and log lines are the same
+
+
+def _quality(ctx):
+    cfg = ctx.cfg
+    ctx.windows, ctx.summary = quality.window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
+                                              log=ctx.log)
+    ctx.before_writing()
+    store.write_table(quality.histogram_table(ctx.windows, cfg, ctx.summary["v_max"]),
+                      ctx.out / "quality" / "histogram.parquet")
+    store.write_table(quality.window_table(ctx.windows, ctx.summary), ctx.out / "quality" / "window.parquet")
+    ctx.log(f"quality: window Q_min = {ctx.summary['q_min']:.4f}, Q_max = {ctx.summary['q_max']:.4f}")
+    return {"summary": ctx.summary}
+
+
+def _quality_back(ctx, record):
+    ctx.summary = record["summary"]
+
+
+def _candidates(ctx):
+    if ctx.windows is None:   # quality was read back: its grasps are enumerated again
+        ctx.log("candidates: the window is complete in the run folder; enumerating its grasps again")
+        ctx.windows, _ = quality.window(ctx.bands, ctx.cfg, np.random.default_rng(ctx.cfg["quality"]["seed"]),
+                                        log=lambda m: None)
+    cand_tables, view_tables = {}, {}
+    for w in ctx.windows:
+        cand_tables[w.name], view_tables[w.name] = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
+        w.triples = w.values = w.hist = None
+        ctx.log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
+    ctx.windows = None
+    ctx.before_writing()
+    # the two tables are written side by side (pyarrow releases the GIL)
+    with ThreadPoolExecutor(2) as pool:
+        jobs = [pool.submit(store.write_partitioned, cand_tables, ctx.out / "candidates", "lz4"),
+                pool.submit(store.write_partitioned, view_tables, ctx.out / "features", "lz4")]
+        for job in jobs:
+            job.result()
+    return {}
+
+
+def _nothing_back(ctx, record):
+    pass
+
+
+def _matches(ctx):
+    ctx.before_writing()
+    con = ctx.con()
+    ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log)
+    store.write_table(con.table("matches").arrow(), ctx.out / "matches.parquet")
+    matches.drop_work_tables(con)
+    con.execute("drop table matches").fetchall()
+    sql.view_parquet(con, "matches", str(ctx.out / "matches.parquet"))
+    return {"join": ctx.join}
+
+
+def _matches_back(ctx, record):
+    ctx.join = record["join"]
+
+
+def _cover(ctx):
+    ctx.before_writing()
+    con = ctx.con()
+    cover.searched_view(con, ctx.join["searched"])
+    store.write_table(cover.served(con).arrow(), ctx.out / "cover.parquet")
+    ctx.chosen = cover.choose(con, ctx.names)
+    return {"chosen": ctx.chosen}
+
+
+def _cover_back(ctx, record):
+    ctx.chosen = record["chosen"]
+
+
+def _design(ctx):
+    cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen)
+    ctx.doc = design.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
+                           own_windows=ctx.summary.get("own", {}))
+    ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
+    ctx.before_writing()
+    store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
+    store.write_table(design.table(ctx.doc), ctx.out / "design.parquet")
+    return {"checked": ctx.checked}
+
+
+def _design_back(ctx, record):
+    ctx.doc = json.loads((ctx.out / "design.json").read_text())
+    ctx.checked = record["checked"]
+
+
+def _result(ctx):
+    counts = dict(ctx.con().execute("select part, count(*) from candidates group by part").fetchall())
+    return {
+        "parts": ctx.names,
+        "common": ctx.chosen["common"],
+        "grasps": len(ctx.doc["grasps"]),
+        "grasps_common_to_all": ctx.chosen["n_common"],
+        "uncovered": ctx.chosen["uncovered"],
+        "verified_placements": ctx.checked,
+        "matches_mode": ctx.join["mode"],
+        "matches_searched": ctx.join["searched"],
+        "window": {"q_min": ctx.summary["q_min"], "q_max": ctx.summary["q_max"], "v_max": ctx.summary["v_max"],
+                   "own": ctx.summary.get("own", {})},
+        "candidates": counts,
+        "boundary_triangles": {n: len(b["face"]) for n, b in ctx.bands.items()},
+        "seconds": {**ctx.seconds, "total": time.perf_counter() - ctx.t_all},
+        "peak_rss_gib": peak_rss_gib(),
+        "config_digest": config.digest(ctx.cfg),
+        "warnings": ctx.warnings,
+    }
+
+
+def _report(ctx):
+    ctx.before_writing()
+    result = _result(ctx)
+    store.write_text(json.dumps(result, indent=2), ctx.out / "run.json")
+    report.write(ctx.out, ctx.loaded, result, ctx.doc)
+    ctx.log(f"report: {ctx.out / 'report.html'}")
+    return {}
+
+
+# the quality stage reads the candidate-validity keys (they decide which triples count)
+_VALIDITY = ("candidates.min_clamp_spacing", "candidates.min_height_ratio", "candidates.max_memory_gib")
+
+STAGES = (
+    Stage("parts", (), ("mesh",), ("parts.parquet",), _parts, _parts_back),
+    Stage("boundary", ("parts",), ("boundary",), ("boundary", "figures/boundary/{part}.png"),
+          _boundary, _boundary_back),
+    Stage("quality", ("boundary",), ("quality",) + _VALIDITY,
+          ("quality/histogram.parquet", "quality/window.parquet"), _quality, _quality_back),
+    # the binned feature columns depend on the tolerance and the bins per range
+    Stage("candidates", ("quality",), ("matches.distance_tolerance", "matches.bins_per_range"),
+          ("candidates", "features"), _candidates, _nothing_back),
+    Stage("matches", ("candidates",), ("matches",), ("matches.parquet",), _matches, _matches_back),
+    Stage("cover", ("matches",), (), ("cover.parquet",), _cover, _cover_back),
+    Stage("design", ("cover",), ("verify",), ("design.json", "design.parquet"), _design, _design_back),
+    Stage("report", ("design",), (), ("run.json", "report.html"), _report, _nothing_back),
+)
 
 
 def run(parts_dir, out, cfg, log=print):
@@ -86,162 +377,58 @@ def run(parts_dir, out, cfg, log=print):
 
 
 def _run(parts_dir, files, out, cfg, log):
-    t_all = time.perf_counter()
-    seconds = {}
+    """Run or read back every stage of :data:`STAGES` in order; return the run summary."""
     manifest = store.Manifest(out)
-    # the whole family: every part's name and content, and the config
-    shas = [parts.file_sha256(f) for f in files]
-    for i, sha in enumerate(shas):
-        if sha in shas[:i]:
-            raise InputError(f"{files[i]}: the same part as {files[shas.index(sha)]} (identical "
+    ctx = Context(Path(parts_dir), files, out, cfg, log)
+    ctx.shas = [parts.file_sha256(f) for f in files]
+    for i, sha in enumerate(ctx.shas):
+        if sha in ctx.shas[:i]:
+            raise InputError(f"{files[i]}: the same part as {files[ctx.shas.index(sha)]} (identical "
                              "content under two names); remove one")
-    k_family = _key([(f.stem, sha) for f, sha in zip(files, shas)], config.digest(cfg))
+    # the whole family: every part's name and content, and the config
+    k_family = _key([(f.stem, sha) for f, sha in zip(files, ctx.shas)], config.digest(cfg))
     if manifest.done("complete", k_family) and (out / "run.json").exists() and (out / "design.json").exists():
         result = json.loads((out / "run.json").read_text())
         result["unchanged"] = True
         log(f"run: nothing changed in {parts_dir} since the last complete run; read back")
         return result
-
-    t = time.perf_counter()
-    loaded = [parts.load(f, cfg, cache=out / "meshes") for f in files]
-    names = [p.name for p in loaded]
-    store.write_table(parts.table(loaded), out / "parts.parquet")
-    seconds["parts"] = time.perf_counter() - t
-    log(f"parts: {len(loaded)} parts from {parts_dir}")
-    warnings = []
-
-    def warn(message):
-        warnings.append(message)
-        log("WARNING " + message)
-
-    for p in loaded:
-        if p.kind != "open surface":
-            log(f"parts: part {p.name}: {p.kind}, thickness {p.thickness_mm:.2f} mm (2V/A), "
-                f"{p.source_triangles} -> {len(p.faces)} triangles")
-    for p in loaded:
-        bad = {k: p.topology.get(k, 0) for k in ("degenerate_triangles", "duplicate_triangles",
-                                                  "sliver_triangles")}
-        if bad["degenerate_triangles"] or bad["duplicate_triangles"]:
-            warn(f"part {p.name}: dropped {bad['degenerate_triangles']} zero-area and "
-                 f"{bad['duplicate_triangles']} duplicate triangles of {p.path}")
-        if bad["sliver_triangles"]:
-            warn(f"part {p.name}: {bad['sliver_triangles']} zero-area sliver triangles in {p.path} are kept "
-                 "for the adjacency (no fake boundary) and never hold a clamp")
-    for name, size, ratio in parts.scale_outliers(loaded):
-        warn(f"part {name}: its size ({size:.4g} mm across) is {ratio:.3g} x the family median; "
-             "check its units (mesh.units for mesh files, the file's own units for CAD)")
-
-    t = time.perf_counter()
-    zones = cfg["boundary"]["forbidden"]
-    for z in zones:
-        if z["part"] != "*" and z["part"] not in names:
-            warn(f"forbidden zone for part {z['part']!r}: no such part in {parts_dir}")
-    bands = {}
-    for p in loaded:
-        mine = [z for z in zones if z["part"] in ("*", p.name)]
-        bands[p.name] = boundary.band(p, cfg["boundary"]["layers"], mine, log=log)
-    k_boundary = _key([p.sha256 for p in loaded], names, cfg["mesh"], cfg["boundary"])
-    if not manifest.done("boundary", k_boundary) or not all(
-            figures.boundary_path(out, p.name).exists() for p in loaded):
-        store.write_partitioned({n: pa.table(b) for n, b in bands.items()}, out / "boundary")
-        for p in loaded:
-            figures.boundary_band(p, bands[p.name], figures.boundary_path(out, p.name))
-        manifest.record("boundary", k_boundary)
-    seconds["boundary"] = time.perf_counter() - t
-    for n, b in bands.items():
-        log(f"boundary: part {n}: {len(b['face'])} band triangles")
-
-    # the binned feature columns depend on the tolerance and the bins per range
-    k_cand = _key(k_boundary, cfg["quality"], cfg["candidates"], cfg["matches"]["distance_tolerance"],
-                  cfg["matches"]["bins_per_range"])
-    if manifest.done("candidates", k_cand):
-        log("quality, candidates: complete in the run folder, read back")
-        seconds["quality"] = seconds["candidates"] = 0.0
-        summary = manifest.data["stages"]["candidates"]["summary"]
-    else:
-        t = time.perf_counter()
-        windows, summary = quality.window(bands, cfg, np.random.default_rng(cfg["quality"]["seed"]), log=log)
-        store.write_table(quality.histogram_table(windows, cfg, summary["v_max"]), out / "quality" / "histogram.parquet")
-        store.write_table(quality.window_table(windows, summary), out / "quality" / "window.parquet")
-        seconds["quality"] = time.perf_counter() - t
-        log(f"quality: window Q_min = {summary['q_min']:.4f}, Q_max = {summary['q_max']:.4f}")
-        t = time.perf_counter()
-        cand_tables, view_tables = {}, {}
-        for w in windows:
-            cand_tables[w.name], view_tables[w.name] = candidates.build(w, bands[w.name], summary, cfg)
-            w.triples = w.values = w.hist = None
-            log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
-        del windows
-        # the two tables are written side by side (pyarrow releases the GIL)
-        with ThreadPoolExecutor(2) as pool:
-            jobs = [pool.submit(store.write_partitioned, cand_tables, out / "candidates", "lz4"),
-                    pool.submit(store.write_partitioned, view_tables, out / "features", "lz4")]
-            for job in jobs:
-                job.result()
-        del cand_tables, view_tables
-        manifest.forget_from(["matches"])
-        manifest.record("candidates", k_cand, summary=summary)
-        seconds["candidates"] = time.perf_counter() - t
-    for name, n in summary.get("beta_exceeded", {}).items():
-        warn(f"part {name}: its top {n:,} grasps tie (one value, to 1e-10 of the window top), more than "
-             f"quality.beta = {cfg['quality']['beta']:,}; all of them are kept")
-
-    con = sql.connect(memory_gib=cfg["matches"]["memory_gib"], spill_dir=out / ".spill")
-    sql.view_parquet(con, "candidates", store.glob(out / "candidates"))
-    counts = dict(con.execute("select part, count(*) from candidates group by part").fetchall())
-    k_match = _key(k_cand, cfg["matches"])
-    t = time.perf_counter()
-    if manifest.done("matches", k_match):
-        log("matches: complete in the run folder, read back")
-        sql.view_parquet(con, "matches", str(out / "matches.parquet"))
-        join_stats = manifest.data["stages"]["matches"]["join"]
-    else:
-        join_stats = matches.join(con, store.glob(out / "features"), cfg, log=log)
-        store.write_table(con.table("matches").arrow(), out / "matches.parquet")
-        matches.drop_work_tables(con)
-        manifest.record("matches", k_match, join=join_stats)
-    seconds["matches"] = time.perf_counter() - t
-    cover.searched_view(con, join_stats["searched"])
-
-    t = time.perf_counter()
-    store.write_table(cover.served(con).arrow(), out / "cover.parquet")
-    chosen = cover.choose(con, names)
-    seconds["cover"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    cand_rows, match_rows = design.lookups(con, chosen)
-    doc = design.build(chosen, cand_rows, match_rows, {p.name: p for p in loaded}, cfg,
-                       own_windows=summary.get("own", {}))
-    checked = design.verify(doc, {p.name: p.path for p in loaded}, cfg)
-    store.write_text(json.dumps(doc, indent=1), out / "design.json")
-    store.write_table(design.table(doc), out / "design.parquet")
-    seconds["design"] = time.perf_counter() - t
-    seconds["total"] = time.perf_counter() - t_all
-    con.close()
-    shutil.rmtree(out / ".spill", ignore_errors=True)
-
-    result = {
-        "parts": names,
-        "common": chosen["common"],
-        "grasps": len(doc["grasps"]),
-        "grasps_common_to_all": chosen["n_common"],
-        "uncovered": chosen["uncovered"],
-        "verified_placements": checked,
-        "matches_mode": join_stats["mode"],
-        "matches_searched": join_stats["searched"],
-        "window": {"q_min": summary["q_min"], "q_max": summary["q_max"], "v_max": summary["v_max"],
-                   "own": summary.get("own", {})},
-        "candidates": counts,
-        "boundary_triangles": {n: len(b["face"]) for n, b in bands.items()},
-        "seconds": seconds,
-        "peak_rss_gib": peak_rss_gib(),
-        "config_digest": config.digest(cfg),
-        "warnings": warnings,
-    }
-    store.write_text(json.dumps(result, indent=2), out / "run.json")
-    t = time.perf_counter()
-    report.write(out, loaded, result, doc)
-    log(f"report: {out / 'report.html'} ({time.perf_counter() - t:.1f} s)")
+    keys = {}
+    rerun = False           # once a stage runs, every later stage runs too
+    try:
+        for stage in STAGES:
+            keys[stage.name] = stage_key(stage, ctx, keys)
+            t = time.perf_counter()
+            store.kill_point(f"{stage.name}:before")
+            done = not rerun and manifest.done(stage.name, keys[stage.name])
+            if done and _outputs_exist(stage, ctx):
+                stage.load(ctx, manifest.data["stages"][stage.name])
+                if stage.name not in ("parts", "boundary"):
+                    log(f"{stage.name}: complete in the run folder, read back")
+            else:
+                rerun = True
+                # a stage forgets its record, and the later ones', just before it writes
+                # (bad input is refused before that, leaving the run folder untouched)
+                later = [s.name for s in STAGES[STAGES.index(stage):]] + ["complete"]
+                ctx.before_writing = lambda later=later: manifest.forget_from(later)
+                record = stage.run(ctx)
+                manifest.record(stage.name, keys[stage.name], **record)
+            ctx.seconds[stage.name] = time.perf_counter() - t
+            store.kill_point(f"{stage.name}:after")
+    finally:
+        ctx.close()
+    ctx.seconds["total"] = time.perf_counter() - ctx.t_all
+    result = json.loads((out / "run.json").read_text()) if not rerun else _result_after(ctx)
     manifest.record("complete", k_family)
     result["unchanged"] = False
     return result
+
+
+def _result_after(ctx):
+    """The run summary with the final seconds (the report stage wrote it before its own)."""
+    result = json.loads((ctx.out / "run.json").read_text())
+    result["seconds"] = ctx.seconds
+    result["peak_rss_gib"] = peak_rss_gib()
+    store.write_text(json.dumps(result, indent=2), ctx.out / "run.json")
+    return result
+
+

@@ -29,6 +29,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .geometry import face_geometry, side_pairs
 
 
 def edges(faces):
@@ -41,8 +42,7 @@ def edges(faces):
     count : (e,) int64
         Triangles using each edge.
     """
-    pairs = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 3, 2)
-    key = np.sort(pairs, axis=2).reshape(-1, 2)
+    key = np.sort(side_pairs(faces), axis=2).reshape(-1, 2)
     _, edge_id, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     return edge_id.reshape(-1, 3), count
 
@@ -54,7 +54,7 @@ def boundary_loops(faces):
     """
     if len(faces) == 0:
         return 0
-    pairs = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    pairs = np.sort(side_pairs(faces).reshape(-1, 2), axis=1)
     uniq, count = np.unique(pairs, axis=0, return_counts=True)
     b = uniq[count == 1]
     if len(b) == 0:
@@ -156,17 +156,9 @@ def _signed_volumes(vertices, faces):
     return np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0
 
 
-def _geometry(vertices, faces):
-    t = vertices[faces]
-    cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
-    return t.mean(axis=1), normals, norm / 2.0
-
-
 def thickness(vertices, faces):
     """``2 V / A`` of a closed, outward-oriented mesh."""
-    area = _geometry(vertices, faces)[2].sum()
+    area = face_geometry(vertices, faces)[2].sum()
     return 2.0 * abs(_signed_volumes(vertices, faces).sum()) / area if area > 0 else 0.0
 
 
@@ -186,7 +178,7 @@ def skin_mask(vertices, faces, t, surface=None):
     depth : (f,) float64
         Distance to the triangle behind (NaN where none).
     """
-    centroids, normals, areas = _geometry(vertices, faces)
+    centroids, normals, areas = face_geometry(vertices, faces)
     tree = cKDTree(centroids)
     probe = centroids - t * normals
     k = min(24, len(faces))
@@ -217,8 +209,10 @@ def reduce_solid(vertices, faces, cfg, where, surface=None):
 
     Returns
     -------
+    faces : (k, 3) int64
+        The kept triangles (the larger skin), outward-oriented, in their original order.
     keep : (k,) int64
-        Indices of the kept triangles (the larger skin), in their original order.
+        Their indices in ``faces`` as given.
     info : dict
         ``thickness_mm`` (2V/A), ``skin_depth_mm`` (median depth of the skin pairs),
         ``solid_triangles``, ``sheet``.
@@ -243,7 +237,7 @@ def reduce_solid(vertices, faces, cfg, where, surface=None):
             "extent); give the sheet as an open surface or a thin solid")
     skin, depth = skin_mask(vertices, faces, t, surface)
     n, label = _components(faces, edge_id, skin)
-    areas = _geometry(vertices, faces)[2]
+    areas = face_geometry(vertices, faces)[2]
     if n < 2:
         raise InputError(f"{where}: thin solid (t = {t:.2f} mm) whose two skins are not separated "
                          "by rim faces; cannot choose one skin")

@@ -21,9 +21,21 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+def part_name(name):
+    """A part's name as one safe path component (URL-quoted): any characters, one folder."""
+    return urllib.parse.quote(name, safe="")
+
+
 def part_dir(name):
-    """The hive partition folder name of a part (any characters, confined to one folder)."""
-    return "part=" + urllib.parse.quote(name, safe="")
+    """The hive partition folder name of a part: ``part=<part_name(name)>``."""
+    return "part=" + part_name(name)
+
+
+def kill_point(where):
+    """A stable hook for the fault tests: with ``SMCOG_DIE_AT=<where>`` the process ends
+    there by SIGKILL, as a crash would (never set in normal use)."""
+    if os.environ.get("SMCOG_DIE_AT") == where:
+        os.kill(os.getpid(), 9)
 
 
 @contextlib.contextmanager

@@ -36,20 +36,15 @@ def reference(example_family, tmp_path_factory):
     return _design(out)
 
 
-@pytest.mark.parametrize("marker", ["boundary: part", "quality: part", "candidates: part",
-                                    "matches: bounds:", "matches: ranks 1-1", "report:"])
-def test_killed_run_resumes_to_the_same_design(example_family, reference, tmp_path, marker):
+@pytest.mark.parametrize("point", ["boundary:after", "quality:after", "candidates:before", "candidates:after",
+                                   "matches:level 1 round 1", "matches:after", "design:after", "report:after"])
+def test_killed_run_resumes_to_the_same_design(example_family, reference, tmp_path, point):
+    """SIGKILL at a stable kill point (``SMCOG_DIE_AT``, see ``store.kill_point``): every
+    Parquet file left reads, and the rerun gives the design an uninterrupted run gives."""
     out = tmp_path / "r"
-    proc = _cli(example_family, "--out", out, *FAST)
-    seen = False
-    for line in proc.stderr:
-        if marker in line:
-            proc.send_signal(signal.SIGKILL)
-            seen = True
-            break
-    proc.wait(timeout=300)
-    assert seen, f"the run never logged {marker!r}"
-    assert proc.returncode == -signal.SIGKILL
+    proc = _cli(example_family, "--out", out, "--quiet", *FAST, env={**os.environ, "SMCOG_DIE_AT": point})
+    proc.communicate(timeout=300)
+    assert proc.returncode == -signal.SIGKILL, f"the run never reached {point!r}"
     # whatever the kill left is either complete or invisible: every Parquet file reads
     for f in out.rglob("*.parquet"):
         pq.read_metadata(f)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import boundary, config, parts, sheet
+from pipeline import boundary, config, geometry, parts, sheet
 from pipeline.errors import InputError
 
 CFG = config.load(None)
@@ -32,7 +32,7 @@ def test_thin_solid_reduced_to_one_skin(shared, name):
     assert topo["boundary_edges"] > 0 and topo["nonmanifold_edges"] == 0 and topo["components"] == 1
     assert len(p.faces) < 0.5 * p.source_triangles
     # every skin normal points the same way through the sheet: neighbours agree
-    c, n, _ = boundary.face_geometry(p.vertices, p.faces)
+    c, n, _ = geometry.face_geometry(p.vertices, p.faces)
     graph, _ = boundary.adjacency(p.faces)
     i, j = graph.nonzero()
     assert np.median(np.einsum("ij,ij->i", n[i], n[j])) > 0.99
@@ -117,7 +117,7 @@ def test_thin_box_solid_stl_is_reduced(tmp_path):
     p = parts.load(path, CFG)
     assert p.kind == "larger skin of a thin solid"
     assert p.thickness_mm == pytest.approx(2 * box.volume / box.area, rel=1e-6)
-    skin_area = boundary.face_geometry(p.vertices, p.faces)[2].sum()
+    skin_area = geometry.face_geometry(p.vertices, p.faces)[2].sum()
     assert skin_area == pytest.approx(200 * 100, rel=1e-6)
     assert sheet.boundary_loops(p.faces) == 1
 
