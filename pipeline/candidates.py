@@ -35,7 +35,7 @@ def build(w, band, summary, cfg):
 
     Parameters
     ----------
-    w : pipeline.quality.PartWindow
+    w : pipeline.quality.PartQuality
         The part's filled triples (sorted positions) and values.
     band : dict
         The part's boundary table columns.

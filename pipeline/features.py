@@ -1,4 +1,4 @@
-"""Stage 4b, features: the frame-invariant feature vector of a grasp (d = 9 for n = 3).
+"""Stage 4, candidates (its feature vectors): the frame-invariant feature vector of a grasp (d = 9 for n = 3).
 
 For contacts p_k with clamp axes a_k (a normal and its opposite are one axis):
 

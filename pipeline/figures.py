@@ -51,7 +51,7 @@ def boundary_band(part, band, path):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("mm")
     fig.suptitle(f"{part.name}: {len(face)} band triangles of {len(part.faces)} "
-                 f"({int((layer == 1).sum())} on the boundary, {m} layers; {part.kind})", fontsize=10)
+                 f"({int((layer == 1).sum())} on the boundary, {m} layers; {part.sheet})", fontsize=10)
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(0.15 + 0.6 * (k - 1) / max(m - 1, 1)))
                for k in range(1, m + 1)]
     axes[1].legend(handles, [f"layer {k}" for k in range(1, m + 1)], fontsize=7, loc="upper right")

@@ -36,7 +36,7 @@ class Part:
     vertices: np.ndarray
     faces: np.ndarray
     units: str
-    kind: str = "open surface"          # or "larger skin of a thin solid"
+    sheet: str = "open surface"         # or "larger skin of a thin solid" (column `sheet`)
     thickness_mm: float = float("nan")   # 2V/A of a thin solid
     source_triangles: int = 0            # triangles before the reduction
     mesher: dict = field(default_factory=dict)   # CAD files: mesher, settings, seconds
@@ -200,14 +200,14 @@ def load(path, cfg=None, cache=None):
         surface = surface[~drop]
     repaired = {"degenerate_triangles": int(collapsed.sum()), "duplicate_triangles": int(duplicate.sum()),
                 "sliver_triangles": int(flat.sum())}
-    kind, thickness = "open surface", float("nan")
+    kind_of_sheet, thickness = "open surface", float("nan")
     topology = sheet.topology(faces)
     if topology["boundary_edges"] == 0:
         faces, _, info = sheet.reduce_solid(vertices, faces, cfg, str(path), surface)
-        kind, thickness = info["sheet"], info["thickness_mm"]
+        kind_of_sheet, thickness = info["sheet"], info["thickness_mm"]
         mesher = {**mesher, "skin_depth_mm": info["skin_depth_mm"]}
         topology = sheet.topology(faces)
-    return Part(path.stem, path, sha, vertices, faces, units, kind, thickness, source_triangles,
+    return Part(path.stem, path, sha, vertices, faces, units, kind_of_sheet, thickness, source_triangles,
                 mesher, {**topology, **repaired})
 
 
@@ -245,10 +245,10 @@ def table(parts):
             "triangles": np.array([len(p.faces) for p in parts], dtype=np.int64),
             "source_triangles": np.array([p.source_triangles for p in parts], dtype=np.int64),
             "units": [p.units for p in parts],
-            "sheet": [p.kind for p in parts],
+            "sheet": [p.sheet for p in parts],
             "thickness_mm": np.array([p.thickness_mm for p in parts], dtype=np.float64),
             "boundary_edges": np.array([p.topology.get("boundary_edges", 0) for p in parts], dtype=np.int64),
-            "nonmanifold_edges": np.array([p.topology.get("nonmanifold_edges", 0) for p in parts], dtype=np.int64),
+            "t_junction_edges": np.array([p.topology.get("t_junction_edges", 0) for p in parts], dtype=np.int64),
             "boundary_loops": np.array([p.topology.get("boundary_loops", 0) for p in parts], dtype=np.int64),
             "degenerate_triangles": np.array([p.topology.get("degenerate_triangles", 0) for p in parts], dtype=np.int64),
             "duplicate_triangles": np.array([p.topology.get("duplicate_triangles", 0) for p in parts], dtype=np.int64),

@@ -32,7 +32,7 @@ def tie_key(values, v_hi):
 
 
 @dataclass
-class PartWindow:
+class PartQuality:
     """One part's points (sorted along the longest extent) and what the passes found."""
 
     name: str
@@ -101,7 +101,7 @@ def prepare(bands):
         # the sorted axis becomes column 0 (both measures are symmetric in the axes),
         # where the kernels stop their loops at contacts too far apart for the window
         cols = [axis] + [c for c in range(3) if c != axis]
-        windows.append(PartWindow(name, np.ascontiguousarray(pts[order][:, cols]), order))
+        windows.append(PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order))
     return windows
 
 

@@ -1,4 +1,4 @@
-"""The run report: one self-contained HTML page (``report.html``, opens offline) and its
+"""Stage 8, report: one self-contained HTML page (``report.html``, opens offline) and its
 PNG figures, for a tooling engineer to inspect a design.
 
 * Fig. 6: the boundary band of every part (:mod:`pipeline.figures`);
@@ -185,7 +185,7 @@ def write(out, loaded, result, doc):
                     f"verified; {result['seconds']['total']:.1f} s.</p>")
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
         "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
-        "nonmanifold_edges", "components", "units"]) + "</section>")
+        "t_junction_edges", "components", "units"]) + "</section>")
     rows = clamp_table(doc) if doc["grasps"] else []
     if doc["grasps"]:
         html_g = []

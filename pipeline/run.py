@@ -148,8 +148,8 @@ def _load_parts(ctx):
     ctx.loaded = [parts.load(f, ctx.cfg, cache=ctx.out / "meshes") for f in ctx.files]
     ctx.log(f"parts: {len(ctx.loaded)} parts from {ctx.parts_dir}")
     for p in ctx.loaded:
-        if p.kind != "open surface":
-            ctx.log(f"parts: part {p.name}: {p.kind}, thickness {p.thickness_mm:.2f} mm (2V/A), "
+        if p.sheet != "open surface":
+            ctx.log(f"parts: part {p.name}: {p.sheet}, thickness {p.thickness_mm:.2f} mm (2V/A), "
                     f"{p.source_triangles} -> {len(p.faces)} triangles")
     for p in ctx.loaded:
         bad = {k: p.topology.get(k, 0) for k in ("degenerate_triangles", "duplicate_triangles", "sliver_triangles")}

@@ -71,13 +71,13 @@ def topology(faces):
     Returns
     -------
     dict
-        ``boundary_edges``, ``nonmanifold_edges``, ``boundary_loops``, ``components``
+        ``boundary_edges``, ``t_junction_edges``, ``boundary_loops``, ``components``
         (connected through shared edges, T-junctions included).
     """
     if len(faces) == 0:
-        return {"boundary_edges": 0, "nonmanifold_edges": 0, "boundary_loops": 0, "components": 0}
+        return {"boundary_edges": 0, "t_junction_edges": 0, "boundary_loops": 0, "components": 0}
     edge_id, count = edges(faces)
-    return {"boundary_edges": int((count == 1).sum()), "nonmanifold_edges": int((count >= 3).sum()),
+    return {"boundary_edges": int((count == 1).sum()), "t_junction_edges": int((count >= 3).sum()),
             "boundary_loops": boundary_loops(faces),
             "components": int(_components(faces, edge_id, np.ones(len(faces), bool))[0])}
 

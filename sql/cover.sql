@@ -1,4 +1,4 @@
--- cover, step 1: every candidate with the set of parts it serves (its own part plus
+-- stage 6, cover: every candidate with the set of parts it serves (its own part plus
 -- every part it matches) and its worst-part q.
 -- input views: searched (the candidates the join searched), matches
 with served as (

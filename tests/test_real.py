@@ -82,7 +82,7 @@ def test_shells_mixed_family(shared, tmp_path):
     assert "window_source" in (tmp_path / "r" / "report.html").read_text()
     table = pq.read_table(tmp_path / "r" / "parts.parquet").to_pydict()
     i = table["part"].index("03_ncac_taurus_wheel_rim_shell")
-    assert table["nonmanifold_edges"][i] == 168
+    assert table["t_junction_edges"][i] == 168
 
 
 def test_forbidden_zone_removes_band_triangles(example_family):

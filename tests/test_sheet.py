@@ -23,13 +23,13 @@ def test_thin_solid_reduced_to_one_skin(shared, name):
     p = parts.load(path, CFG)
     two_v_over_a, gauge = OPENAMR[name]
     assert p.name == name[: -len(".STEP")]            # several dots: only the extension goes
-    assert p.kind == "larger skin of a thin solid"
+    assert p.sheet == "larger skin of a thin solid"
     assert p.thickness_mm == pytest.approx(two_v_over_a, rel=0.10)
     assert p.mesher["skin_depth_mm"] == pytest.approx(gauge, rel=0.10)
     assert p.mesher["mesher"].startswith("gmsh")
     # one open sheet: its boundary is closed loops, and it holds under half the solid
     topo = sheet.topology(p.faces)
-    assert topo["boundary_edges"] > 0 and topo["nonmanifold_edges"] == 0 and topo["components"] == 1
+    assert topo["boundary_edges"] > 0 and topo["t_junction_edges"] == 0 and topo["components"] == 1
     assert len(p.faces) < 0.5 * p.source_triangles
     # every skin normal points the same way through the sheet: neighbours agree
     c, n, _ = geometry.face_geometry(p.vertices, p.faces)
@@ -83,7 +83,7 @@ def test_step_faces_sharing_an_edge_are_stitched(shared):
 def test_shell_holes_are_boundary_loops(shared):
     # SOURCES.md: the aluminium bracket shell has 12 boundary loops
     p = parts.load(shared / "real" / "shells" / "02_dynaexamples_al_bracket_shell.ply", CFG)
-    assert p.kind == "open surface"
+    assert p.sheet == "open surface"
     assert sheet.boundary_loops(p.faces) == 12
     band = boundary.band(p, 3)
     assert (band["layer"] == 1).sum() >= 288 // 2
@@ -92,7 +92,7 @@ def test_shell_holes_are_boundary_loops(shared):
 def test_non_manifold_shell_loads(shared):
     # SOURCES.md: 168 T-junction edges; they count as interior, not as boundary
     p = parts.load(shared / "real" / "shells" / "03_ncac_taurus_wheel_rim_shell.ply", CFG)
-    assert p.topology["nonmanifold_edges"] == 168
+    assert p.topology["t_junction_edges"] == 168
     edge_id, count = sheet.edges(p.faces)
     t_junction = np.isin(edge_id, np.flatnonzero(count >= 3)).any(axis=1)
     layer = boundary.layers(p.faces, 1)
@@ -115,7 +115,7 @@ def test_thin_box_solid_stl_is_reduced(tmp_path):
     box = box.subdivide_to_size(8.0)
     box.export(path)
     p = parts.load(path, CFG)
-    assert p.kind == "larger skin of a thin solid"
+    assert p.sheet == "larger skin of a thin solid"
     assert p.thickness_mm == pytest.approx(2 * box.volume / box.area, rel=1e-6)
     skin_area = geometry.face_geometry(p.vertices, p.faces)[2].sum()
     assert skin_area == pytest.approx(200 * 100, rel=1e-6)
