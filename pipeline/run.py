@@ -38,6 +38,7 @@ from typing import Callable
 import duckdb
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, report, sql, store
 from .errors import InputError, MemoryLimitError
@@ -175,21 +176,25 @@ def _parts_back(ctx, record):
     _load_parts(ctx)          # the meshes are needed in memory (CAD tessellations are cached)
 
 
-def _bands(ctx):
-    zones = ctx.cfg["boundary"]["forbidden"]
-    for z in zones:
+def _zone_warnings(ctx):
+    for z in ctx.cfg["boundary"]["forbidden"]:
         if z["part"] != "*" and z["part"] not in ctx.names:
             ctx.warn(f"forbidden zone for part {z['part']!r}: no such part in {ctx.parts_dir}")
-    ctx.bands = {}
-    for p in ctx.loaded:
-        mine = [z for z in zones if z["part"] in ("*", p.name)]
-        ctx.bands[p.name] = boundary.band(p, ctx.cfg["boundary"]["layers"], mine, log=ctx.log)
+
+
+def _log_bands(ctx):
     for n, b in ctx.bands.items():
         ctx.log(f"boundary: part {n}: {len(b['face'])} band triangles")
 
 
 def _boundary(ctx):
-    _bands(ctx)
+    _zone_warnings(ctx)
+    zones = ctx.cfg["boundary"]["forbidden"]
+    ctx.bands = {}
+    for p in ctx.loaded:
+        mine = [z for z in zones if z["part"] in ("*", p.name)]
+        ctx.bands[p.name] = boundary.band(p, ctx.cfg["boundary"]["layers"], mine, log=ctx.log)
+    _log_bands(ctx)
     ctx.before_writing()
     store.write_partitioned({n: pa.table(b) for n, b in ctx.bands.items()}, ctx.out / "boundary")
     for p in ctx.loaded:
@@ -198,7 +203,12 @@ def _boundary(ctx):
 
 
 def _boundary_back(ctx, record):
-    _bands(ctx)               # cheap, and the warnings and log lines are the same
+    _zone_warnings(ctx)
+    ctx.bands = {}
+    for p in ctx.loaded:
+        t = pq.read_table(ctx.out / "boundary" / store.part_dir(p.name) / "data.parquet")
+        ctx.bands[p.name] = {c: (t[c].to_pylist() if c == "part" else t[c].to_numpy()) for c in t.column_names}
+    _log_bands(ctx)
 
 
 def _quality(ctx):
@@ -322,7 +332,8 @@ _VALIDITY = ("candidates.min_clamp_spacing", "candidates.min_height_ratio", "can
 
 STAGES = (
     Stage("parts", (), ("mesh",), ("parts.parquet",), _parts, _parts_back),
-    Stage("boundary", ("parts",), ("boundary",), ("boundary", "figures/boundary/{part}.png"),
+    Stage("boundary", ("parts",), ("boundary",),
+          ("boundary/part={part}/data.parquet", "figures/boundary/{part}.png"),
           _boundary, _boundary_back),
     Stage("quality", ("boundary",), ("quality",) + _VALIDITY,
           ("quality/histogram.parquet", "quality/window.parquet"), _quality, _quality_back),

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pyarrow as pa
 
-from pipeline import features, matches, sql, store
+from pipeline import cover, features, matches, sql, store
 from pipeline.candidates import _feature_columns, bin_width
 
 
@@ -140,3 +140,24 @@ def best_common(best, qs, parts):
     return w, min(k for q, k in common if q == w)
 
 
+
+
+def check_cover(sets, parts):
+    """``cover.minimum_cover`` against brute force over every combination of ``sets``:
+    the fewest sets covering ``parts``, and among those the best worst grasp."""
+    got = cover.minimum_cover(sets, parts)
+    best = None
+    for k in range(1, len(sets) + 1):
+        for combo in itertools.combinations(sets, k):
+            if set().union(*(s["parts"] for s in combo)) == set(parts):
+                score = min(s["worst_q"] for s in combo)
+                if best is None or score > best[1]:
+                    best = (k, score)
+        if best:
+            break
+    if best is None:
+        assert got is None
+    else:
+        assert got is not None and len(got) == best[0]
+        assert set().union(*(s["parts"] for s in got)) == set(parts)
+        assert min(s["worst_q"] for s in got) == best[1]

@@ -88,41 +88,60 @@ def _cli(capsys, *args):
     return code, capsys.readouterr().err
 
 
-def test_bad_input(example_family, tmp_path, capsys):
-    # missing and empty folders, one part
-    code, err = _cli(capsys, tmp_path / "nope")
-    assert code == 2 and "nope" in err and "not found" in err
-    (tmp_path / "empty").mkdir()
-    code, err = _cli(capsys, tmp_path / "empty")
-    assert code == 2 and "no part files" in err
-    one = tmp_path / "one"
-    one.mkdir()
-    shutil.copy(example_family / "plate_hole.stl", one)
-    code, err = _cli(capsys, one)
-    assert code == 2 and "plate_hole.stl" in err and "at least 2" in err
-    # a good run first; then bad input into the same run folder must not touch it
+def _broken_stl(family):
+    (family / "broken.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 1 2\n")
+
+
+def _empty_ply(family):
+    (family / "empty.ply").write_bytes(b"")
+
+
+def _solid(family):
+    trimesh.creation.box(extents=(100, 100, 100)).export(family / "solid.stl")
+
+
+def _no_change(family):
+    pass
+
+
+@pytest.mark.parametrize("folder, words", [
+    ("nope", ["nope", "not found"]),
+    ("empty", ["no part files"]),
+    ("one", ["plate_hole.stl", "at least 2"])])
+def test_bad_parts_folder(example_family, tmp_path, capsys, folder, words):
+    if folder == "empty":
+        (tmp_path / "empty").mkdir()
+    if folder == "one":
+        (tmp_path / "one").mkdir()
+        shutil.copy(example_family / "plate_hole.stl", tmp_path / "one")
+    code, err = _cli(capsys, tmp_path / folder)
+    assert code == 2 and all(w in err for w in words), err
+
+
+@pytest.fixture(scope="module")
+def good_run(example_family, tmp_path_factory):
+    """A complete run, the run folder that bad input must leave untouched."""
+    out = tmp_path_factory.mktemp("good") / "out"
+    assert cli.main(["run", str(example_family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("spoil, extra, words", [
+    (_broken_stl, [], ["broken.stl"]),
+    (_empty_ply, [], ["empty.ply", "empty file"]),
+    (_solid, [], ["solid.stl", "closed"]),
+    (_no_change, ["--set", "quality.beta=1000000000"], ["quality.beta", "GiB"]),
+    (_no_change, ["--set", "quality.measure=biggest"], ["quality.measure"])])
+def test_bad_input_leaves_the_run_folder_untouched(example_family, good_run, tmp_path, capsys, spoil, extra, words):
     family = tmp_path / "family"
     shutil.copytree(example_family, family)
     out = tmp_path / "out"
-    assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    shutil.copytree(good_run, out)
     capsys.readouterr()
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    (family / "broken.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 1 2\n")
-    code, err = _cli(capsys, family, "--out", out)
-    assert code == 2 and "broken.stl" in err
-    (family / "broken.stl").unlink()
-    (family / "empty.ply").write_bytes(b"")
-    code, err = _cli(capsys, family, "--out", out)
-    assert code == 2 and "empty.ply" in err and "empty file" in err
-    (family / "empty.ply").unlink()
-    trimesh.creation.box(extents=(100, 100, 100)).export(family / "solid.stl")
-    code, err = _cli(capsys, family, "--out", out)
-    assert code == 2 and "solid.stl" in err and "closed" in err
-    (family / "solid.stl").unlink()
-    code, err = _cli(capsys, family, "--out", out, "--set", "quality.beta=1000000000")
-    assert code == 2 and "quality.beta" in err and "GiB" in err
-    code, err = _cli(capsys, family, "--out", out, "--set", "quality.measure=biggest")
-    assert code == 2 and "quality.measure" in err
+    spoil(family)
+    code, err = _cli(capsys, family, "--out", out, *extra)
+    assert code == 2 and all(w in err for w in words), err
     after = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before
 

@@ -5,8 +5,7 @@ from hypothesis import strategies as st
 
 from pipeline import config, features
 
-from helpers import family, join_and_brute_force
-from test_cover import check_cover
+from helpers import check_cover, family, join_and_brute_force
 
 finite = st.floats(-500, 500, allow_nan=False, allow_infinity=False)
 
