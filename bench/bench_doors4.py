@@ -46,7 +46,7 @@ def main():
         floors.append(f)
         with tempfile.TemporaryDirectory() as out:
             res = run.run(args.parts, out, cfg, log=lambda m: None)
-        totals.append(res["seconds"]["total"])
+        totals.append(res["seconds"]["total"] - res["seconds"].get("report", 0.0))   # without the report
         results.append(res)
         print(f"repeat {r}: floor {f:.1f} s ({triples:.3g} triples), run {totals[-1]:.1f} s", flush=True)
     res = results[-1]

@@ -3,7 +3,8 @@
 For each family and repeat, a fresh child process runs the whole pipeline into a
 temporary run folder and measures, in the same process:
 
-* the run's stage seconds and peak RSS;
+* the run's stage seconds and peak RSS (the run: every stage but the HTML report, which
+  is timed on its own, as in bench_doors4.py);
 * the enumeration floor: one parallel numba pass of V over every 3-subset of each band;
 * the sort floor: one DuckDB pass that reads the run's features table and sorts it by
   part and bins (the floor of any join that reads and orders its input once).
@@ -69,6 +70,11 @@ def child(parts, config_file, overrides):
                       "grasps": res["grasps"], "searched": res["matches_searched"]}))
 
 
+def _run_s(r):
+    """The pipeline's seconds without the HTML report."""
+    return r["seconds"]["total"] - r["seconds"].get("report", 0.0)
+
+
 def measure(name, mode, repeat, extra=()):
     parts, config_file = FAMILIES[name]
     runs = []
@@ -83,11 +89,12 @@ def measure(name, mode, repeat, extra=()):
     return {
         "family": name, "mode": mode, "extra": list(extra), "repeats": repeat,
         "candidates": runs[-1]["candidates"], "features": runs[-1]["features"],
-        "run_s": med(r["seconds"]["total"] for r in runs),
+        "run_s": med(_run_s(r) for r in runs),
+        "report_s": med(r["seconds"].get("report", 0.0) for r in runs),
         "matches_s": med(r["seconds"]["matches"] for r in runs),
         "floor_s": med(r["floor"] for r in runs),
         "sort_floor_s": med(r["sort_floor"] for r in runs),
-        "run_over_floor": med(r["seconds"]["total"] / r["floor"] for r in runs),
+        "run_over_floor": med(_run_s(r) / r["floor"] for r in runs),
         "matches_over_sort_floor": med(r["seconds"]["matches"] / r["sort_floor"] for r in runs),
         "peak_rss_gib": max(r["peak_rss_gib"] for r in runs),
         "common": runs[-1]["common"], "grasps": runs[-1]["grasps"], "searched": runs[-1]["searched"],

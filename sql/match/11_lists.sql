@@ -37,7 +37,7 @@ useful as (
 )
 select
     c.group_id, c.match_part,
-    m.member_order, m.candidate as match_candidate, m.view as match_view, m.q as match_q,
+    m.member_order,
     m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
     row_number() over (partition by c.group_id, c.match_part order by m.member_order) as list_rank
 from useful as c
