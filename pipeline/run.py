@@ -71,6 +71,7 @@ class Context:
     doc: dict = None              # the design document
     checked: int = 0              # placements verified
     seconds: dict = field(default_factory=dict)
+    peak_rss: dict = field(default_factory=dict)   # GiB, the process's peak after each stage
     warnings: list = field(default_factory=list)
     t_all: float = field(default_factory=time.perf_counter)
     before_writing: Callable = None   # set per stage: forget its record (and later ones)
@@ -220,11 +221,19 @@ def _quality(ctx):
                       ctx.out / "quality" / "histogram.parquet")
     store.write_table(quality.window_table(ctx.windows, ctx.summary), ctx.out / "quality" / "window.parquet")
     ctx.log(f"quality: window Q_min = {ctx.summary['q_min']:.4f}, Q_max = {ctx.summary['q_max']:.4f}")
+    _tie_warnings(ctx)
     return {"summary": ctx.summary}
+
+
+def _tie_warnings(ctx):
+    for name, n in ctx.summary.get("beta_exceeded", {}).items():
+        ctx.warn(f"part {name}: its top {n:,} grasps tie (one value, to 1e-10 of the window top), more than "
+                 f"quality.beta = {ctx.cfg['quality']['beta']:,}; all of them are kept")
 
 
 def _quality_back(ctx, record):
     ctx.summary = record["summary"]
+    _tie_warnings(ctx)
 
 
 def _candidates(ctx):
@@ -313,6 +322,7 @@ def _result(ctx):
         "boundary_triangles": {n: len(b["face"]) for n, b in ctx.bands.items()},
         "seconds": {**ctx.seconds, "total": time.perf_counter() - ctx.t_all},
         "peak_rss_gib": peak_rss_gib(),
+        "peak_rss_gib_after": ctx.peak_rss,
         "config_digest": config.digest(ctx.cfg),
         "warnings": ctx.warnings,
     }
@@ -424,6 +434,7 @@ def _run(parts_dir, files, out, cfg, log):
                 record = stage.run(ctx)
                 manifest.record(stage.name, keys[stage.name], **record)
             ctx.seconds[stage.name] = time.perf_counter() - t
+            ctx.peak_rss[stage.name] = peak_rss_gib()
             store.kill_point(f"{stage.name}:after")
     finally:
         ctx.close()
@@ -439,6 +450,7 @@ def _result_after(ctx):
     result = json.loads((ctx.out / "run.json").read_text())
     result["seconds"] = ctx.seconds
     result["peak_rss_gib"] = peak_rss_gib()
+    result["peak_rss_gib_after"] = ctx.peak_rss
     store.write_text(json.dumps(result, indent=2), ctx.out / "run.json")
     return result
 
