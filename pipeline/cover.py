@@ -126,9 +126,19 @@ def minimum_cover(sets, all_parts):
     incidence, worst = incidence[:, keep], worst[keep]
     fewest = _solve(incidence, worst)
     k = int(fewest.sum())
-    best = _solve(incidence, worst, k)
-    if best is None or worst[best].min() < worst[fewest].min():
-        best = fewest
+    # no cover's worst grasp can beat the worst of the parts' best servers
+    top = min(worst[incidence[i] > 0].max() for i in range(incidence.shape[0]))
+    best = fewest
+    if worst[fewest].min() < top:
+        allowed = np.flatnonzero(worst >= top)
+        at_top = _solve(incidence[:, allowed], worst[allowed])
+        if at_top is not None and at_top.sum() == k:     # k sets at that bound: optimal
+            best = np.zeros(len(worst), dtype=bool)
+            best[allowed[at_top]] = True
+        else:
+            trial = _solve(incidence, worst, k)
+            if trial is not None and worst[trial].min() > worst[fewest].min():
+                best = trial
     while True:   # exact despite the solver's tolerances: no k-cover of strictly better sets
         better = np.flatnonzero(worst > worst[best].min())
         trial = _solve(incidence[:, better], worst[better]) if len(better) else None
