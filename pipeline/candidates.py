@@ -55,7 +55,7 @@ def build(w, band, summary, cfg):
     order, sides, angles = features.canonical(pts, nrm, face, triples)
     tol = cfg["matches"]["distance_tolerance"]
     h = bin_width(cfg)
-    q = values / summary["v_max"]
+    q = values / summary.v_max
     n = len(values)
     cand = {"part": pa.array([w.name] * n, pa.string()), "candidate": np.arange(n, dtype=np.int64)}
     for k in range(3):

@@ -12,7 +12,7 @@ Only the top of the distribution is counted exactly (that is all the window need
 the whole distribution (the paper's Fig. 7) comes from a uniform random sample of
 triples and is marked ``exact = false`` in the histogram table.
 """
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 import time
 from math import comb
 
@@ -57,6 +57,45 @@ def _params(cfg):
     c = cfg["candidates"]
     return (float(c["min_clamp_spacing"]), float(c["min_height_ratio"]),
             kernels.MEASURES[cfg["quality"]["measure"]])
+
+
+@dataclass
+class Bounds:
+    """A window's bounds: its top value ``v_top`` (tie keys are relative to it), the tie
+    key of its lowest kept value ``key_min``, and its Q range ``q_min``..``q_max``."""
+
+    v_top: float
+    key_min: int
+    q_min: float
+    q_max: float
+
+
+@dataclass
+class Window(Bounds):
+    """The family's window (eqs. 3, 6-8) and the parts that needed their own.
+
+    ``v_max`` (3) is the largest measure of any part, ``v_hi`` the upper edge counted (a
+    hair above ``v_top``, ties), ``v_min`` the family threshold (``Q_min * V_max``);
+    ``own`` maps a part with no grasp in the family window to its own :class:`Bounds`;
+    ``beta_exceeded`` maps a part whose top grasps tie in a set larger than beta to how
+    many it kept.
+    """
+
+    v_max: float = 0.0
+    v_hi: float = 0.0
+    v_min: float = 0.0
+    own: dict = field(default_factory=dict)
+    beta_exceeded: dict = field(default_factory=dict)
+
+    def to_dict(self):
+        """A JSON-ready dict (the manifest keeps it)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d):
+        d = dict(d)
+        d["own"] = {k: Bounds(**v) for k, v in d.get("own", {}).items()}
+        return cls(**d)
 
 
 def sample_values(points, cfg, size, rng):
@@ -218,11 +257,11 @@ class Progress:
 
 
 def window(bands, cfg, rng, log=print):
-    """Run the passes; return the windows and the summary (V_max, Q_max, Q_min).
+    """Run the passes; return the parts' :class:`PartQuality` and the :class:`Window`.
 
     A part with no grasp in the family window (a part far smaller or coarser than the
     rest: no triple of its band reaches the family's V range) gets its own window, its
-    own top ``beta`` grasps below its own maximum, recorded in ``summary["own"]``; such
+    own top ``beta`` grasps below its own maximum, recorded in ``Window.own``; such
     grasps can only serve that part, but the part is not left without any.
     """
     windows = prepare(bands)
@@ -238,8 +277,8 @@ def window(bands, cfg, rng, log=print):
         w.v_hi_used = v_hi
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
-    summary = {"v_max": v_max, "q_max": v_top / v_max, "q_min": v_min / v_max, "v_hi": v_hi,
-               "v_top": v_top, "v_min": v_min, "key_min": key_min, "own": {}, "beta_exceeded": {}}
+    summary = Window(v_top=v_top, key_min=key_min, q_min=v_min / v_max, q_max=v_top / v_max,
+                     v_max=v_max, v_hi=v_hi, v_min=v_min)
     for w in windows:
         if in_window(w.values, summary).any():
             continue
@@ -247,49 +286,49 @@ def window(bands, cfg, rng, log=print):
         count_window(w, cfg, own_hi, Progress(log, f"quality: part {w.name}: counting its own window"))
         fill(w, cfg, own_hi)
         w.v_hi_used = own_hi
-        summary["own"][w.name] = {"v_top": w.v_max, "key_min": w.key_min_part,
-                                  "q_min": w.v_min_part / v_max, "q_max": w.v_max / v_max}
+        summary.own[w.name] = Bounds(v_top=w.v_max, key_min=w.key_min_part,
+                                     q_min=w.v_min_part / v_max, q_max=w.v_max / v_max)
         if w.beta_exceeded:
-            summary["beta_exceeded"][w.name] = w.beta_exceeded
+            summary.beta_exceeded[w.name] = w.beta_exceeded
         log(f"quality: WARNING part {w.name}: no grasp in the family window "
-            f"[{summary['q_min']:.4g}, {summary['q_max']:.4g}]; it gets its own window "
+            f"[{summary.q_min:.4g}, {summary.q_max:.4g}]; it gets its own window "
             f"[{w.v_min_part / v_max:.4g}, {w.v_max / v_max:.4g}] and only grasps of its own can serve it")
     for w in windows:
-        if w.beta_exceeded and w.name not in summary["own"]:
-            summary["beta_exceeded"][w.name] = w.beta_exceeded
+        if w.beta_exceeded and w.name not in summary.own:
+            summary.beta_exceeded[w.name] = w.beta_exceeded
     return windows, summary
 
 
 def part_window(summary, part):
     """The window that applies to ``part``: its own (see :func:`window`), else the family's.
 
-    Both have ``v_top``, ``key_min``, ``q_min`` and ``q_max``.
+    Both are :class:`Bounds`: ``v_top``, ``key_min``, ``q_min`` and ``q_max``.
     """
-    return summary.get("own", {}).get(part, summary)
+    return summary.own.get(part, summary)
 
 
 def in_window(values, summary, part=None):
     """Mask of the values inside the window [Q_min, Q_max] (tie keys, see :data:`TIE`):
     the family's, or ``part``'s own when it has one."""
     win = part_window(summary, part)
-    keys = tie_key(values, win["v_top"])
-    return (keys >= win["key_min"]) & (keys <= tie_key(win["v_top"], win["v_top"]))
+    keys = tie_key(values, win.v_top)
+    return (keys >= win.key_min) & (keys <= tie_key(win.v_top, win.v_top))
 
 
 def window_table(windows, summary):
     """One row per part: its maximum, own threshold, and candidate count in the window."""
-    v_max = summary["v_max"]
+    v_max = summary.v_max
     return {
         "part": [w.name for w in windows],
         "boundary_triangles": [len(w.points) for w in windows],
         "v_max_part": [w.v_max for w in windows],
         "q_max_part": [w.v_max / v_max for w in windows],
         "q_min_part": [w.v_min_part / v_max for w in windows],
-        "q_min": [summary["q_min"]] * len(windows),
-        "q_max": [summary["q_max"]] * len(windows),
+        "q_min": [summary.q_min] * len(windows),
+        "q_max": [summary.q_max] * len(windows),
         "v_max": [v_max] * len(windows),
-        "window_source": ["own" if w.name in summary.get("own", {}) else "family" for w in windows],
-        "window_q_min": [part_window(summary, w.name)["q_min"] for w in windows],
-        "window_q_max": [part_window(summary, w.name)["q_max"] for w in windows],
+        "window_source": ["own" if w.name in summary.own else "family" for w in windows],
+        "window_q_min": [part_window(summary, w.name).q_min for w in windows],
+        "window_q_max": [part_window(summary, w.name).q_max for w in windows],
         "candidates": [int(in_window(w.values, summary, w.name).sum()) for w in windows],
     }

@@ -65,7 +65,7 @@ class Context:
     loaded: list = None
     bands: dict = None
     windows: list = None          # quality's in-memory product (None when read back)
-    summary: dict = None          # the window (V_max, Q_max, Q_min, own windows)
+    summary: quality.Window = None  # the window (V_max, Q_max, Q_min, own windows)
     join: dict = None             # the join's statistics (mode, searched)
     chosen: dict = None           # the cover
     doc: dict = None              # the design document
@@ -217,22 +217,22 @@ def _quality(ctx):
     ctx.windows, ctx.summary = quality.window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
                                               log=ctx.log)
     ctx.before_writing()
-    store.write_table(quality.histogram_table(ctx.windows, cfg, ctx.summary["v_max"]),
+    store.write_table(quality.histogram_table(ctx.windows, cfg, ctx.summary.v_max),
                       ctx.out / "quality" / "histogram.parquet")
     store.write_table(quality.window_table(ctx.windows, ctx.summary), ctx.out / "quality" / "window.parquet")
-    ctx.log(f"quality: window Q_min = {ctx.summary['q_min']:.4f}, Q_max = {ctx.summary['q_max']:.4f}")
+    ctx.log(f"quality: window Q_min = {ctx.summary.q_min:.4f}, Q_max = {ctx.summary.q_max:.4f}")
     _tie_warnings(ctx)
-    return {"summary": ctx.summary}
+    return {"summary": ctx.summary.to_dict()}
 
 
 def _tie_warnings(ctx):
-    for name, n in ctx.summary.get("beta_exceeded", {}).items():
+    for name, n in ctx.summary.beta_exceeded.items():
         ctx.warn(f"part {name}: its top {n:,} grasps tie (one value, to 1e-10 of the window top), more than "
                  f"quality.beta = {ctx.cfg['quality']['beta']:,}; all of them are kept")
 
 
 def _quality_back(ctx, record):
-    ctx.summary = record["summary"]
+    ctx.summary = quality.Window.from_dict(record["summary"])
     _tie_warnings(ctx)
 
 
@@ -292,7 +292,7 @@ def _cover_back(ctx, record):
 def _design(ctx):
     cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen)
     ctx.doc = design.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
-                           own_windows=ctx.summary.get("own", {}))
+                           own_windows=ctx.summary.own)
     ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
     ctx.before_writing()
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
@@ -316,8 +316,8 @@ def _result(ctx):
         "verified_placements": ctx.checked,
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
-        "window": {"q_min": ctx.summary["q_min"], "q_max": ctx.summary["q_max"], "v_max": ctx.summary["v_max"],
-                   "own": ctx.summary.get("own", {})},
+        "window": {"q_min": ctx.summary.q_min, "q_max": ctx.summary.q_max, "v_max": ctx.summary.v_max,
+                   "own": ctx.summary.to_dict()["own"]},
         "candidates": counts,
         "boundary_triangles": {n: len(b["face"]) for n, b in ctx.bands.items()},
         "seconds": {**ctx.seconds, "total": time.perf_counter() - ctx.t_all},

@@ -35,8 +35,8 @@ def test_window_is_exact(measure):
     values = {w.name: _all_values(w.points, 20, 0.05, measure) for w in windows}
     v_max = max(v.max() for v in values.values())
     v_hi = min(v.max() for v in values.values())
-    assert summary["v_max"] == pytest.approx(v_max, rel=1e-12)
-    assert summary["q_max"] == pytest.approx(v_hi / v_max, rel=1e-12)
+    assert summary.v_max == pytest.approx(v_max, rel=1e-12)
+    assert summary.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
     thresholds = []
     for w in windows:
         v = np.sort(values[w.name][values[w.name] <= v_hi])[::-1]
@@ -47,7 +47,7 @@ def test_window_is_exact(measure):
         assert w.v_min_part == pytest.approx(thr, rel=1e-12)
         assert (v >= w.v_min_part).sum() <= beta
         thresholds.append(thr)
-    assert summary["q_min"] == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+    assert summary.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
     table = quality.window_table(windows, summary)
     for name, count in zip(table["part"], table["candidates"]):
         v = values[name]
