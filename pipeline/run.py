@@ -406,18 +406,20 @@ def _run(parts_dir, files, out, cfg, log):
         if sha in ctx.shas[:i]:
             raise InputError(f"{files[i]}: the same part as {files[ctx.shas.index(sha)]} (identical "
                              "content under two names); remove one")
-    # the whole family: every part's name and content, and the config
-    k_family = _key([(f.stem, sha) for f, sha in zip(files, ctx.shas)], config.digest(cfg))
+    # every key follows from the config and the files alone, so all are known up front;
+    # the last stage's key covers the whole family (every file, every key a stage reads)
+    keys = {}
+    for stage in STAGES:
+        keys[stage.name] = stage_key(stage, ctx, keys)
+    k_family = keys[STAGES[-1].name]
     if manifest.done("complete", k_family) and (out / "run.json").exists() and (out / "design.json").exists():
         result = json.loads((out / "run.json").read_text())
         result["unchanged"] = True
         log(f"run: nothing changed in {parts_dir} since the last complete run; read back")
         return result
-    keys = {}
     rerun = False           # once a stage runs, every later stage runs too
     try:
         for stage in STAGES:
-            keys[stage.name] = stage_key(stage, ctx, keys)
             t = time.perf_counter()
             store.kill_point(f"{stage.name}:before")
             done = not rerun and manifest.done(stage.name, keys[stage.name])

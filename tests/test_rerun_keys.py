@@ -75,3 +75,12 @@ def test_rerun_with_a_key_changed_equals_a_fresh_run(example_family, base_run, t
     fresh = tmp_path / "fresh"
     run.run(example_family, fresh, copy.deepcopy(cfg), log=lambda m: None)
     _assert_same(_outputs(rerun), _outputs(fresh), key)
+
+
+def test_every_config_key_is_read_by_a_stage():
+    """The family key (the last stage's) covers the config only through the stages' keys,
+    so every key must be declared by some stage of the table."""
+    declared = {k for s in run.STAGES for k in s.keys}
+    for section, values in config.DEFAULTS.items():
+        for name in values:
+            assert section in declared or f"{section}.{name}" in declared, f"no stage reads {section}.{name}"
