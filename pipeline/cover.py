@@ -142,7 +142,7 @@ def minimum_cover(sets, all_parts):
     while True:   # exact despite the solver's tolerances: no k-cover of strictly better sets
         better = np.flatnonzero(worst > worst[best].min())
         trial = _solve(incidence[:, better], worst[better]) if len(better) else None
-        if trial is None or not (incidence[:, better].sum(axis=1) > 0).all() or trial.sum() > k:
+        if trial is None or trial.sum() > k:     # _solve is None when they cannot cover
             break
         best = np.zeros(len(worst), dtype=bool)
         best[better[trial]] = True

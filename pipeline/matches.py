@@ -15,20 +15,21 @@ The SQL is ``sql/match/<nn>_<table>.sql``, one file per table it creates, in ord
 3. ``refs``: every reference grasp with the bins its range reaches, and its group (the
    grasps of one part that reach the same bins);
 4. ``groups``: per group the union of its grasps' match boxes;
-5. ``reach``: per group and other part the best member in reach (``union_top``), the
-   best in the core, the sub-cells inside every grasp's range (``core_top``), and the
-   axis ranges in reach;
-6. ``bounds``, 7. ``worst``, 8. ``contenders`` (cover mode): what those summaries prove
+5. ``group_cells``: every sub-cell a group reaches, and whether it is in its core (inside
+   every grasp's range);
+6. ``reach``: per group and other part the best member in reach (``union_top``), the
+   best in the core (``core_top``), and the axis ranges in reach;
+7. ``bounds``, 8. ``worst``, 9. ``contenders`` (cover mode): what those summaries prove
    per grasp, and the next grasps to search;
-9. ``probes``: the grasps to search and the parts they reach (axis ranges can rule a
-   part out); 11. ``lists``: per group and other part the members in its union box no
-   worse than ``core_top``, ranked; 12. ``open``, 13. ``hits``, 14. ``still_open``: each
-   probe tests its group's list in doubling rank windows and closes at its first match,
-   which is its best (every better member of its range is earlier in the list);
-   10. ``pending``: the probes for which the core's best members failed the axis test
-   search a second-level list of the members past ``core_top`` the same way;
-15. ``common`` (cover mode): the best exact worst-part q found;
-16. ``matches``: the best match with its side error and axis angle.
+10. ``probes``: the grasps to search and the parts they reach (axis ranges can rule a
+    part out); 12. ``lists``: per group and other part the members in its union box no
+    worse than ``core_top``, ranked; 13. ``open``, 14. ``hits``, 15. ``still_open``: each
+    probe tests its group's list in doubling rank windows and closes at its first match,
+    which is its best (every better member of its range is earlier in the list);
+    11. ``pending``: the probes for which the core's best members failed the axis test
+    search a second-level list of the members past ``core_top`` the same way;
+16. ``common`` (cover mode): the best exact worst-part q found;
+17. ``matches``: the best match with its side error and axis angle.
 
 The work follows the groups and the lists, not the matching pairs: on a flat family,
 where every axis test passes and one grasp matches thousands of near-identical
@@ -53,9 +54,6 @@ import time
 from . import sql, store
 from .candidates import bin_width
 
-MODES = ("cover", "full")
-
-
 def _params(cfg):
     m = cfg["matches"]
     return {"tol": float(m["distance_tolerance"]),
@@ -74,20 +72,20 @@ def _rounds(con, p, log, level):
     """Open the probes of table ``asked`` on their lists of this level and test ranks in
     doubling windows (1, 2-3, 4-7, ...); every first hit goes to table ``found``."""
     t = time.perf_counter()
-    n_list = sql.materialise(con, "lists", "match/11_lists",
-                             {"level": level, "span": p["span"], "cone_deg": p["cone_deg"]})
-    open_probes = sql.materialise(con, "open", "match/12_open")
-    log(f"matches: level {level}: {_count(con, 'asked'):,} probes, lists of {n_list:,} members "
+    n_list = sql.materialise(con, "lists", "match/12_lists", {"level": level, "cone_deg": p["cone_deg"]})
+    open_probes = sql.materialise(con, "open", "match/13_open")
+    asked = _count(con, "asked")
+    log(f"matches: level {level}: {asked:,} probes, lists of {n_list:,} members "
         f"({time.perf_counter() - t:.1f} s)")
     lo, width, rounds, hits_total = 1, 1, 0, 0
     while open_probes:
         hi = lo + width - 1
         tr = time.perf_counter()
-        hits = sql.materialise(con, "hits", "match/13_hits",
+        hits = sql.materialise(con, "hits", "match/14_hits",
                                {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"]})
         con.execute("insert into found select * from hits").fetchall()
         store.kill_point(f"matches:level {level} round {rounds + 1}")
-        still = sql.materialise(con, "still_open", "match/14_still_open", {"hi": hi})
+        still = sql.materialise(con, "still_open", "match/15_still_open", {"hi": hi})
         con.execute("drop table open").fetchall()
         con.execute("alter table still_open rename to open").fetchall()
         dt = time.perf_counter() - tr
@@ -97,7 +95,7 @@ def _rounds(con, p, log, level):
         hits_total += hits
         rounds += 1
         lo, width = hi + 1, width * 2
-    return {"probes": _count(con, "asked"), "list_members": n_list, "rounds": rounds, "matched": hits_total}
+    return {"probes": asked, "list_members": n_list, "rounds": rounds, "matched": hits_total}
 
 
 def search(con, p, log, what):
@@ -109,11 +107,11 @@ def search(con, p, log, what):
     dict : grasps, per level its probes, list members, rounds and matches; seconds
     """
     t = time.perf_counter()
-    sql.materialise(con, "probes", "match/09_probes", {"cone_deg": p["cone_deg"]})
+    sql.materialise(con, "probes", "match/10_probes", {"cone_deg": p["cone_deg"]})
     log(f"matches: {what}: {_count(con, 'todo'):,} grasps")
     con.execute("create or replace temp view asked as select * from probes").fetchall()
     levels = [_rounds(con, p, log, 1)]
-    if sql.materialise(con, "pending", "match/10_pending"):
+    if sql.materialise(con, "pending", "match/11_pending"):
         con.execute("create or replace temp view asked as select * from pending").fetchall()
         levels.append(_rounds(con, p, log, 2))
     con.execute("insert into searched select part, candidate from todo").fetchall()
@@ -122,7 +120,7 @@ def search(con, p, log, what):
 
 def _best_common(con, others):
     """The highest exact worst-part q among the searched grasps that serve every part."""
-    return con.execute(sql.text("match/15_common"), {"others": others}).fetchall()[0][0]
+    return con.execute(sql.text("match/16_common"), {"others": others}).fetchall()[0][0]
 
 
 def join(con, features_glob, cfg, log=print):
@@ -150,7 +148,8 @@ def join(con, features_glob, cfg, log=print):
     sql.materialise(con, "sub_cells", "match/02_sub_cells")
     n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"]})
     n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"]})
-    n_reach = sql.materialise(con, "reach", "match/05_reach", {"span": p["span"]})
+    sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
+    n_reach = sql.materialise(con, "reach", "match/06_reach")
     log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
         f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
     con.execute("create or replace temp table found "
@@ -163,12 +162,12 @@ def join(con, features_glob, cfg, log=print):
         stats["searched"] = "all"
     else:
         stats.update(_cover_mode(con, p, log))
-    sql.materialise(con, "matches", "match/16_matches")
+    sql.materialise(con, "matches", "match/17_matches")
     stats["seconds"] = time.perf_counter() - t0
     return stats
 
 
-WORK_TABLES = ("members", "sub_cells", "refs", "groups", "reach", "bounds", "worst", "todo", "probes",
+WORK_TABLES = ("members", "sub_cells", "refs", "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes",
                "pending", "lists", "open", "hits", "found", "searched")
 
 
@@ -184,9 +183,9 @@ def _cover_mode(con, p, log):
     grasp can beat the best common grasp found; with none common, search every grasp."""
     t = time.perf_counter()
     parts = con.execute("select count(distinct part) from refs").fetchall()[0][0]
-    sql.materialise(con, "bounds", "match/06_bounds",
+    sql.materialise(con, "bounds", "match/07_bounds",
                     {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"]})
-    n_worst = sql.materialise(con, "worst", "match/07_worst", {"others": parts - 1})
+    n_worst = sql.materialise(con, "worst", "match/08_worst", {"others": parts - 1})
     best = con.execute("select max(worst_q_min) from worst").fetchall()[0][0]
     log(f"matches: bounds: {n_worst:,} grasps reach every other part; the best common grasp "
         f"has a worst-part q of at least {best if best is not None else 'nothing known'} "
@@ -194,7 +193,7 @@ def _cover_mode(con, p, log):
     searches, batch = [], 4096
     while True:
         threshold = best if best is not None else -math.inf
-        if not sql.materialise(con, "todo", "match/08_contenders", {"threshold": threshold, "batch": batch}):
+        if not sql.materialise(con, "todo", "match/09_contenders", {"threshold": threshold, "batch": batch}):
             break
         searches.append(search(con, p, log, f"grasps whose worst-part q can reach {threshold:.6g}"))
         found = _best_common(con, parts - 1)

@@ -1,4 +1,4 @@
--- matches, step 8 (cover mode), contenders: the next grasps to search, at most $batch of
+-- matches, step 9 (cover mode), contenders: the next grasps to search, at most $batch of
 -- those not yet searched whose worst-part q can still reach $threshold (the best common
 -- grasp known), highest upper bound first.
 -- input tables: worst, searched; parameters: $threshold, $batch

@@ -1,4 +1,4 @@
--- matches, step 11, lists: per group and other part of the probes asked at this level,
+-- matches, step 12, lists: per group and other part of the probes asked at this level,
 -- the members inside the group's union box, ranked by member_order. Level 1: members no
 -- worse than core_top (every member when the core is empty); a grasp of the group whose
 -- best match is at least as good as core_top finds it there after every better member
@@ -6,25 +6,22 @@
 -- Level 2: the members worse than core_top, for the pending probes. Sub-cells whose best
 -- member cannot be in the level, and sub-cells and members whose axes no grasp of the
 -- group can match (polar ranges), are left out: no grasp of the group could match them.
--- input tables: asked, groups, sub_cells, members; parameters: $level, $span, $cone_deg
+-- input tables: asked, groups, group_cells, sub_cells, members; parameters: $level, $cone_deg
 with wanted as (
     select distinct group_id, match_part, core_top
     from asked
-),
-offsets as (
-    select range as d from range($span)
 ),
 cells as (
     select
         w.group_id, w.match_part, w.core_top,
         g.low_0, g.high_0, g.low_1, g.high_1, g.low_2, g.high_2,
         g.polar_lo_0, g.polar_hi_0, g.polar_lo_1, g.polar_hi_1, g.polar_lo_2, g.polar_hi_2,
-        g.from_0 + a.d as bin_0, g.from_1 + b.d as bin_1, g.from_2 + c.d as bin_2
+        x.bin_0, x.bin_1, x.bin_2
     from wanted as w
     join groups as g
-        on g.group_id = w.group_id,
-    offsets as a, offsets as b, offsets as c
-    where g.from_0 + a.d <= g.to_0 and g.from_1 + b.d <= g.to_1 and g.from_2 + c.d <= g.to_2
+        on g.group_id = w.group_id
+    join group_cells as x
+        on x.group_id = w.group_id
 ),
 useful as (
     select c.*

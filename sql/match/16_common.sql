@@ -1,4 +1,4 @@
--- matches, step 15 (cover mode), common: the highest exact worst-part q among the
+-- matches, step 16 (cover mode), common: the highest exact worst-part q among the
 -- searched grasps that match in every other part (null when none does).
 -- input tables: found, members, refs; parameter: $others
 with worst as (

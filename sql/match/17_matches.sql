@@ -1,4 +1,4 @@
--- matches, step 16, matches: per searched grasp and other part, its best match (the
+-- matches, step 17, matches: per searched grasp and other part, its best match (the
 -- member with the smallest member_order that passes the exact test) with the worst side
 -- error and axis angle of that match.
 -- input tables: found, refs, members

@@ -1,4 +1,4 @@
--- matches, step 6, bounds: per reference grasp and other part it reaches, what the
+-- matches, step 7, bounds: per reference grasp and other part it reaches, what the
 -- group's summary proves without a search: q_max, the q of the best member in reach (no
 -- match is better), and whether the core's best member is a match (core_match, exact
 -- test), with its q (core_q: the best match is at least this good). A part where no

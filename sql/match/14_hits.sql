@@ -1,4 +1,4 @@
--- matches, step 13 (one round), hits: for every open probe, the first member of its
+-- matches, step 14 (one round), hits: for every open probe, the first member of its
 -- list within ranks $lo..$hi that passes the exact test; that member is its best match.
 -- input tables: open, refs, lists; parameters: $lo, $hi, $tol, $cos_cone
 select o.part, o.candidate, o.match_part, min(l.member_order) as member_order

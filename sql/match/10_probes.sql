@@ -1,4 +1,4 @@
--- matches, step 9, probes: every grasp being searched (todo) and other part it reaches.
+-- matches, step 10, probes: every grasp being searched (todo) and other part it reaches.
 -- A part where no member in reach can pass the grasp's axis test gets no probe: it holds
 -- no match.
 -- input tables: todo, refs, reach; parameter: $cone_deg

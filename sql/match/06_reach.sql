@@ -1,22 +1,9 @@
--- matches, step 5, reach: per group and other part, the best member of the sub-cells the
+-- matches, step 6, reach: per group and other part, the best member of the sub-cells the
 -- group reaches (union_top: no match of any of its grasps can be better) and of its core,
 -- the sub-cells strictly inside every grasp's range (core_top: a member inside every
 -- grasp's side range, so usually a match; null when the core is empty), and the polar
 -- angle ranges of every member in reach (polar_lo_k..polar_hi_k).
--- input tables: groups, sub_cells; parameter: $span (bins_per_range + 3)
-with offsets as (
-    select range as d from range($span)
-),
-cells as (
-    select
-        g.group_id, g.part,
-        g.from_0 + a.d as bin_0, g.from_1 + b.d as bin_1, g.from_2 + c.d as bin_2,
-        a.d > 0 and g.from_0 + a.d < g.to_0
-            and b.d > 0 and g.from_1 + b.d < g.to_1
-            and c.d > 0 and g.from_2 + c.d < g.to_2 as core
-    from groups as g, offsets as a, offsets as b, offsets as c
-    where g.from_0 + a.d <= g.to_0 and g.from_1 + b.d <= g.to_1 and g.from_2 + c.d <= g.to_2
-)
+-- input tables: group_cells, sub_cells
 select
     c.group_id, s.part as match_part,
     min(s.top_order) filter (where c.core) as core_top,
@@ -24,7 +11,7 @@ select
     min(s.polar_lo_0) as polar_lo_0, max(s.polar_hi_0) as polar_hi_0,
     min(s.polar_lo_1) as polar_lo_1, max(s.polar_hi_1) as polar_hi_1,
     min(s.polar_lo_2) as polar_lo_2, max(s.polar_hi_2) as polar_hi_2
-from cells as c
+from group_cells as c
 join sub_cells as s
     on s.bin_0 = c.bin_0 and s.bin_1 = c.bin_1 and s.bin_2 = c.bin_2 and s.part <> c.part
 group by all
