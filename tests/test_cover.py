@@ -6,15 +6,21 @@ from pipeline import cover
 from helpers import check_cover
 
 
+def _random_sets(rng, parts, count, share, worst):
+    """``count`` part sets, each part in with probability ``share`` (one part when none
+    is), with ``worst()`` as the worst q."""
+    sets = []
+    for _ in range(count):
+        members = tuple(sorted(p for p in parts if rng.random() < share)) or (parts[rng.integers(len(parts))],)
+        sets.append({"parts": members, "worst_q": worst()})
+    return sets
+
+
 def test_minimum_cover_random():
     rng = np.random.default_rng(11)
     parts = [f"p{i}" for i in range(6)]
     for trial in range(200):
-        sets = []
-        for _ in range(rng.integers(1, 9)):
-            members = tuple(sorted(p for p in parts if rng.random() < 0.35)) or (parts[rng.integers(6)],)
-            sets.append({"parts": members, "worst_q": float(rng.random())})
-        check_cover(sets, parts)
+        check_cover(_random_sets(rng, parts, rng.integers(1, 9), 0.35, lambda: float(rng.random())), parts)
 
 
 def test_minimum_cover_near_ties():
@@ -22,11 +28,8 @@ def test_minimum_cover_near_ties():
     rng = np.random.default_rng(5)
     parts = [f"p{i}" for i in range(7)]
     for trial in range(150):
-        sets = []
-        for _ in range(rng.integers(2, 11)):
-            members = tuple(sorted(p for p in parts if rng.random() < 0.3)) or (parts[rng.integers(7)],)
-            sets.append({"parts": members, "worst_q": 0.5 + 1e-12 * int(rng.integers(0, 4))})
-        check_cover(sets, parts)
+        check_cover(_random_sets(rng, parts, rng.integers(2, 11), 0.3,
+                                 lambda: 0.5 + 1e-12 * int(rng.integers(0, 4))), parts)
 
 
 def test_minimum_cover_of_40_parts_with_a_known_answer():
