@@ -1,6 +1,7 @@
 """Stage 4, candidates: every grasp in the window with its contacts, Q and feature vector.
 
-Rows (one Parquet file per part): ``part, candidate`` (0 = highest Q), ``face_0..2``
+Rows (one Parquet file per part): ``part, candidate`` (0 = highest Q), ``level`` (0: the
+window; a descent level adds its own file, :mod:`pipeline.descent`), ``face_0..2``
 (contact face ids in canonical order), ``q``, ``v``, the feature vector ``side_0..2``,
 ``polar_0..2``, ``azimuth_0..2`` and its binned columns ``bin_0..2``.
 
@@ -31,7 +32,7 @@ def _feature_columns(sides, angles, h):
 
 
 def build(w, band, summary, cfg):
-    """Candidates and feature views of one part.
+    """Candidates and feature views of one part: its grasps in the window (level 0).
 
     Parameters
     ----------
@@ -45,10 +46,29 @@ def build(w, band, summary, cfg):
     candidates, views : pyarrow.Table
     """
     keep = quality.in_window(w.values, summary, w.name)
-    values = w.values[keep]
+    return tables(w.name, w.order[w.triples[keep]].astype(np.int64), w.values[keep], band, summary, cfg)
+
+
+def tables(name, triples, values, band, summary, cfg, first=0, level=0):
+    """Candidates and feature views of one part's grasps, ids ``first, first + 1, ...``
+    in descending measure (ties: the given order).
+
+    Parameters
+    ----------
+    triples : (c, 3) int64
+        Band rows of each grasp's contacts.
+    values : (c,) float64
+        Their measure V.
+    level : int
+        The descent level that found them (0: the window, see :mod:`pipeline.descent`).
+
+    Returns
+    -------
+    candidates, views : pyarrow.Table
+    """
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]
-    triples = w.order[w.triples[keep][rank]].astype(np.int64)   # band rows
+    triples = triples[rank]
     pts = np.column_stack([band["x"], band["y"], band["z"]])
     nrm = np.column_stack([band["nx"], band["ny"], band["nz"]])
     face = np.asarray(band["face"], dtype=np.int64)
@@ -57,7 +77,9 @@ def build(w, band, summary, cfg):
     h = bin_width(cfg)
     q = values / summary.v_max
     n = len(values)
-    cand = {"part": pa.array([w.name] * n, pa.string()), "candidate": np.arange(n, dtype=np.int64)}
+    ids = np.arange(first, first + n, dtype=np.int64)
+    cand = {"part": pa.array([name] * n, pa.string()), "candidate": ids,
+            "level": np.full(n, level, dtype=np.int32)}
     for k in range(3):
         cand[f"face_{k}"] = face[order[:, k]]
     cand["q"] = q
@@ -65,6 +87,7 @@ def build(w, band, summary, cfg):
     cand.update(_feature_columns(sides, angles, h))
     ratio = (1.0 + tol) / (1.0 - tol)
     vc, vv, vs, va = features.views(pts, nrm, order, sides, ratio)
-    view = {"part": pa.array([w.name] * len(vc), pa.string()), "candidate": vc, "view": vv, "q": q[vc]}
+    view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
+            "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
     view.update(_feature_columns(vs, va, h))
     return pa.table(cand), pa.table(view)

@@ -1,10 +1,12 @@
 """Command line: ``python -m pipeline run DIR [--config FILE] [--out DIR] [--set k=v ...]``,
 ``python -m pipeline sql RUN`` (read-only SQL over a run), ``python -m pipeline example DIR``.
 
-Exit status: 0 a verified design; 2 bad input (one line naming the file and the
-problem; also a run folder another run holds); 3 the run completed but no set of grasps
-serves every part; 4 a design failed its verification; 5 an output could not be written
-(disk full, permissions).
+Exit status: 0 a verified design with one grasp common to all parts; 2 bad input (one
+line naming the file and the problem; also a run folder another run holds); 3 the run
+completed but no one grasp serves every part (the design is then the minimum cover, or
+nothing when some part has no grasp; with the descent on, none down to its floor or
+budget); 4 a design failed its verification; 5 an output could not be written (disk
+full, permissions); 6 DuckDB's memory limit.
 """
 import argparse
 import sys
@@ -47,6 +49,15 @@ def describe(result, out):
         lines.append(f"common grasp for all {len(result['parts'])} parts ({how}; the best is the design)")
     else:
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
+    d = result.get("descent") or {}
+    if d.get("ran"):
+        lvl = d["levels"]
+        how = {"common": "a grasp common to all parts found",
+               "floor": f"none common down to the floor (Q = {d['floor_q']:.4g})",
+               "time budget": "stopped by quality.descent_seconds",
+               "size budget": "stopped by quality.descent_candidates"}[d["stopped"]]
+        lines.append(f"  descent below the window: {len(lvl)} levels led by {d['leader']}, down to "
+                     f"Q = {d['lowest_q']:.4g}; {how}")
     w = result["window"]
     lines.append(f"  window Q_min = {w['q_min']:.4f}, Q_max = {w['q_max']:.4f}; "
                  f"candidates {sum(result['candidates'].values()):,}; "
@@ -94,4 +105,4 @@ def main(argv=None):
               "are kept and a rerun continues from them", file=sys.stderr)
         return 5
     print(describe(result, out))
-    return 0 if result["grasps"] else 3
+    return 0 if result["common"] else 3

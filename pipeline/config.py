@@ -20,6 +20,12 @@ DEFAULTS = {
         "histogram_bins": 8192,
         "sample_size": 1000000,
         "seed": 0,
+        "descent": True,
+        "q_floor": 0.5,
+        "descent_beta": 200000,
+        "descent_per_cell": 4,
+        "descent_seconds": 600.0,
+        "descent_candidates": 4000000,
     },
     "candidates": {
         "min_clamp_spacing": 50.0,
@@ -148,6 +154,13 @@ def validate(cfg):
     number("quality", "beta", 1)
     number("quality", "histogram_bins", 16, hi=1 << 16)
     number("quality", "sample_size", 1000)
+    if not isinstance(cfg["quality"]["descent"], bool):
+        raise InputError(f"config quality.descent = {cfg['quality']['descent']!r}: expected true or false")
+    number("quality", "q_floor", 0, lo_open=True, hi=1.0)
+    number("quality", "descent_beta", 1)
+    number("quality", "descent_per_cell", 1, hi=64)
+    number("quality", "descent_seconds", 0)
+    number("quality", "descent_candidates", 1)
     number("candidates", "min_clamp_spacing", 0)
     number("candidates", "min_height_ratio", 0, hi=0.86)
     number("candidates", "max_memory_gib", 0, lo_open=True)
@@ -160,7 +173,9 @@ def validate(cfg):
     number("matches", "memory_gib", 0, lo_open=True)
     number("verify", "surface_tolerance", 0, lo_open=True)
     for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
-                         ("quality", "sample_size"), ("quality", "seed"), ("matches", "bins_per_range")):
+                         ("quality", "sample_size"), ("quality", "seed"),
+                         ("quality", "descent_beta"), ("quality", "descent_candidates"),
+                         ("quality", "descent_per_cell"), ("matches", "bins_per_range")):
         cfg[section][key] = int(cfg[section][key])
 
 

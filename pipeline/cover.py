@@ -13,10 +13,14 @@ from scipy.optimize import Bounds, LinearConstraint, milp
 from . import sql
 
 
-def searched_view(con, searched):
+def searched_view(con, searched, leader=None):
     """View ``searched``: the candidates whose matches the join searched (``all``, or in
-    the join's cover mode the ``contenders``: the grasps that appear in ``matches``)."""
-    if searched == "all":
+    the join's cover mode the ``contenders``: the grasps that appear in ``matches``);
+    after a descent (:mod:`pipeline.descent`) the window's and its ``leader``'s."""
+    if leader is not None:
+        con.execute("create or replace temp table searched as select part, candidate, q from candidates "
+                    "where level = 0 or part = $1", [leader]).fetchall()
+    elif searched == "all":
         con.execute("create or replace temp view searched as select part, candidate, q from candidates").fetchall()
     else:
         con.execute("create or replace temp view searched as select part, candidate, q from candidates "

@@ -108,7 +108,7 @@ def lookups(con, chosen):
 
     Returns
     -------
-    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q)
+    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q, level)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     """
     needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
@@ -121,14 +121,14 @@ def lookups(con, chosen):
             needed.add((r[0], r[1]))
     for part, cand in needed:
         cand_rows[(part, cand)] = con.execute(
-            "select face_0, face_1, face_2, q from candidates where part = $1 and candidate = $2",
+            "select face_0, face_1, face_2, q, level from candidates where part = $1 and candidate = $2",
             [part, cand]).fetchone()
     return cand_rows, match_rows
 
 
 def table(doc):
     """The design as rows (``design.parquet``): one per grasp, part and clamp."""
-    rows = {k: [] for k in ("grasp", "part", "window_source", "clamp", "face", "q", "x", "y", "z",
+    rows = {k: [] for k in ("grasp", "part", "window_source", "level", "clamp", "face", "q", "x", "y", "z",
                             "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg",
                             "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof")}
     for gi, g in enumerate(doc["grasps"]):
@@ -137,6 +137,7 @@ def table(doc):
                 rows["grasp"].append(gi)
                 rows["part"].append(name)
                 rows["window_source"].append(pl["window_source"])
+                rows["level"].append(pl["level"])
                 rows["clamp"].append(k)
                 rows["face"].append(pl["faces"][k])
                 rows["q"].append(g["quality"][name])
@@ -162,17 +163,19 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
     ----------
     cover : dict
         From :func:`pipeline.cover.choose`.
-    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q)
+    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q, level)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     loaded : dict of name -> pipeline.parts.Part
     own_windows : collection of str
         The parts whose candidates come from their own window (see
-        :func:`pipeline.quality.window`); each placement says ``window_source``.
+        :func:`pipeline.quality.window`); each placement says ``window_source``
+        (``family``, ``own``, or ``descent`` for a candidate found below the window,
+        :mod:`pipeline.descent`) and its ``level``.
     """
     grasps = []
     for g in cover["grasps"]:
         ref_part, ref_cand = g["part"], g["candidate"]
-        f0, f1, f2, q_ref = candidates[(ref_part, ref_cand)]
+        f0, f1, f2, q_ref, level_ref = candidates[(ref_part, ref_cand)]
         ref_faces = np.array([f0, f1, f2])
         pts, nrm, T = placement(loaded[ref_part], ref_faces)
         contacts = (T[:3, :3] @ pts.T).T + T[:3, 3]
@@ -180,16 +183,17 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
         places, quality = {}, {}
         for name in g["parts"]:
             if name == ref_part:
-                faces, q = ref_faces, q_ref
+                faces, q, level = ref_faces, q_ref, level_ref
             else:
                 mc, mv, q = matches[(ref_part, ref_cand, name)]
-                c0, c1, c2, _ = candidates[(name, mc)]
+                c0, c1, c2, _, level = candidates[(name, mc)]
                 faces = np.array([c0, c1, c2])[features.PERMS[mv]]
             p, n, t = placement(loaded[name], faces)
             moved = (t[:3, :3] @ p.T).T + t[:3, 3]
             d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
             places[name] = {
-                "window_source": "own" if name in own_windows else "family",
+                "window_source": "descent" if level > 0 else "own" if name in own_windows else "family",
+                "level": int(level),
                 "transform": t.tolist(),
                 "points": p.tolist(),
                 "normals": n.tolist(),

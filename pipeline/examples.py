@@ -69,3 +69,75 @@ def write_family(folder, names=None):
         trimesh.Trimesh(v, f, process=False).export(path)
         paths.append(path)
     return paths
+
+
+# --- the descent's test family (pipeline.descent) ---------------------------------------
+# Three flat sheets share three corner squares (the planted grasp). The smallest also has
+# a deep flange folded down along part of its right edge: its highest-Q grasps all put a
+# clamp on the flange, whose axis is horizontal, so none of them is matched on the flat
+# sheets; the two larger sheets extend further (their maximum is above the small one's),
+# so the small sheet sets Q_max and the paper's window holds no common grasp.
+SMALL_W, SMALL_H, FLANGE_DEPTH, FLANGE_FROM = 300.0, 200.0, 150.0, 100.0
+FLANGE_SHAPES = {
+    "small_flange": lambda x, y: (x < SMALL_W) & (y < SMALL_H),
+    # the small sheet's rectangle plus a wing beyond it, off the shared corners
+    "large_wing": lambda x, y: ((x < SMALL_W) & (y < SMALL_H)) | ((x > 100) & (y > 100) & (x < 560) & (y < 420)),
+    "large_frame": lambda x, y: (((x < SMALL_W) & (y < SMALL_H)) | ((x > 100) & (y > 100) & (x < 500) & (y < 480)))
+                                & ~((x > 220) & (x < 380) & (y > 240) & (y < 380)),
+}
+
+
+def _sheet(inside, width, height, pitch):
+    """Flat grid cells of ``pitch`` mm whose centre is inside the outline, in z = 0."""
+    nx, ny = int(width / pitch), int(height / pitch)
+    ci, cj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    keep = inside((ci + 0.5) * pitch, (cj + 0.5) * pitch)
+    i, j = ci[keep], cj[keep]
+    vid = lambda a, b: a * (ny + 1) + b
+    v00, v10, v01, v11 = vid(i, j), vid(i + 1, j), vid(i, j + 1), vid(i + 1, j + 1)
+    faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
+    gx, gy = np.meshgrid(np.arange(nx + 1) * pitch, np.arange(ny + 1) * pitch, indexing="ij")
+    return np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]), faces
+
+
+def flange_part(name, pitch=PITCH):
+    """Mesh of one part of :data:`FLANGE_SHAPES` (the small one with its flange).
+
+    Returns
+    -------
+    vertices : (v, 3) float64
+    faces : (f, 3) int64
+    """
+    import trimesh
+
+    v, f = _sheet(FLANGE_SHAPES[name], 600.0, 500.0, pitch)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    if name == "small_flange":
+        # the flange: the strip x = SMALL_W, FLANGE_FROM <= y <= SMALL_H folded down to z = -depth
+        ys = np.arange(FLANGE_FROM, SMALL_H + pitch / 2, pitch)
+        zs = -np.arange(0.0, FLANGE_DEPTH + pitch / 2, pitch)
+        gy, gz = np.meshgrid(ys, zs, indexing="ij")
+        fv = np.column_stack([np.full(gy.size, SMALL_W), gy.ravel(), gz.ravel()])
+        nz = len(zs)
+        a, b = (g.ravel() for g in np.meshgrid(np.arange(len(ys) - 1), np.arange(nz - 1), indexing="ij"))
+        p00, p10, p01, p11 = a * nz + b, (a + 1) * nz + b, a * nz + b + 1, (a + 1) * nz + b + 1
+        ff = np.concatenate([np.stack([p00, p10, p11], 1), np.stack([p00, p11, p01], 1)])
+        mesh = trimesh.util.concatenate([mesh, trimesh.Trimesh(fv, ff, process=False)])
+        mesh.merge_vertices()
+    mesh.remove_unreferenced_vertices()
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def write_flange_family(folder):
+    """Write the descent's test family as STL files; return their paths."""
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in FLANGE_SHAPES:
+        v, f = flange_part(name)
+        path = folder / f"{name}.stl"
+        trimesh.Trimesh(v, f, process=False).export(path)
+        paths.append(path)
+    return paths

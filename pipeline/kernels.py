@@ -447,3 +447,158 @@ def floor_pass(points):
                     m = max(m, v)
             best[i] = m
     return best.max()
+
+
+# --- compatible grasps (the descent, :mod:`pipeline.descent`) ---------------------------
+# A cell is a box of the sorted-side space: bins ``floor(ln(s) / u)`` of a triple's three
+# sides in ascending order, packed into one int64 (:func:`cell_key`).
+CELL_OFFSET = 1 << 20
+CELL_BITS = 21
+
+
+@njit(cache=True, inline="always")
+def cell_key(b0, b1, b2):
+    """One int64 of the three sorted-side bins ``b0 <= b1 <= b2`` (each within +-2**20)."""
+    return (((b0 + CELL_OFFSET) << (2 * CELL_BITS)) | ((b1 + CELL_OFFSET) << CELL_BITS)
+            | (b2 + CELL_OFFSET))
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _cell_of(a, b, c, u, keys):
+    """Row in ``keys`` (sorted) of the cell holding squared sides ``a, b, c`` (any
+    order), -1 when it is not there."""
+    lo = min(a, min(b, c))
+    hi = max(a, max(b, c))
+    mid = a + b + c - lo - hi
+    # ln(sqrt(s2)) / u = 0.5 ln(s2) / u
+    b0 = np.int64(np.floor(0.5 * np.log(lo) / u))
+    b1 = np.int64(np.floor(0.5 * np.log(mid) / u))
+    b2 = np.int64(np.floor(0.5 * np.log(hi) / u))
+    key = cell_key(b0, b1, b2)
+    at = np.searchsorted(keys, key)
+    if at < keys.shape[0] and keys[at] == key:
+        return at
+    return -1
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _polar(ex, ey, ez, nx, ny, nz, k):
+    """Angle (deg, 0..90) between contact k's clamp axis and the unit grasp-plane normal e."""
+    c = abs(ex * nx[k] + ey * ny[k] + ez * nz[k])
+    return np.degrees(np.arccos(min(c, 1.0)))
+
+
+# the sorted polar angles' class: each angle in 30-degree bins (0-30, 30-60, 60-90), the
+# ten sorted combinations numbered 0..9 (POLAR_CODE[b0 * 9 + b1 * 3 + b2], b0 <= b1 <= b2)
+POLAR_BIN = 30.0
+POLAR_CODES = 10
+POLAR_CODE = np.full(27, -1, dtype=np.int64)
+_c = 0
+for _b0 in range(3):
+    for _b1 in range(_b0, 3):
+        for _b2 in range(_b1, 3):
+            POLAR_CODE[_b0 * 9 + _b1 * 3 + _b2] = _c
+            _c += 1
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _polar_class(x, y, z, nx, ny, nz, i, j, k, codes):
+    """The class (0..9) of triple (i, j, k)'s sorted polar angles (see :data:`POLAR_CODE`)."""
+    ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
+    vx, vy, vz = x[k] - x[i], y[k] - y[i], z[k] - z[i]
+    ex, ey, ez = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    norm = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-300)
+    ex, ey, ez = ex / norm, ey / norm, ez / norm
+    b0 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, i) / POLAR_BIN), 2)
+    b1 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, j) / POLAR_BIN), 2)
+    b2 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, k) / POLAR_BIN), 2)
+    lo = min(b0, min(b1, b2))
+    hi = max(b0, max(b1, b2))
+    mid = b0 + b1 + b2 - lo - hi
+    return codes[lo * 9 + mid * 3 + hi]
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_lo, side_hi, u, keys,
+                    codes, per_slot, chunks):
+    """The ``per_slot`` highest-measure valid triples with measure ``<= v_hi`` in every
+    slot: a cell of ``keys`` (sorted int64 of sorted-side bins, see :func:`cell_key`)
+    times the class of the triple's sorted polar angles (each clamp axis against the grasp
+    plane's normal, see :func:`_polar_class`). Only sides in ``[side_lo, side_hi]`` can
+    reach a cell. The rows run in ``chunks`` parallel items, each keeping its own best
+    per slot (insertion into a descending list; ties: the first found), so the result
+    does not depend on the thread count.
+
+    Returns
+    -------
+    values : (chunks, slots, per_slot) float64
+        ``-inf`` where a slot holds fewer.
+    triples : (chunks, slots, per_slot, 3) int32
+    found : (chunks,) int64
+        How many triples fell in some slot (before keeping the best).
+    """
+    n = points.shape[0]
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    nx = np.ascontiguousarray(normals[:, 0])
+    ny = np.ascontiguousarray(normals[:, 1])
+    nz = np.ascontiguousarray(normals[:, 2])
+    slots = keys.shape[0] * POLAR_CODES
+    values = np.full((chunks, slots, per_slot), -np.inf)
+    triples = np.zeros((chunks, slots, per_slot, 3), dtype=np.int32)
+    found = np.zeros(chunks, dtype=np.int64)
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    lo2 = side_lo * side_lo * (1.0 - SLACK)
+    hi2 = side_hi * side_hi * (1.0 + SLACK)
+    sorted_x = _is_sorted(x)
+    pairs = (n + 1) // 2
+    for c in prange(chunks):
+        for t in range(c * pairs // chunks, (c + 1) * pairs // chunks):
+            for side in range(2):
+                i = _row_of(np.int64(t), side, np.int64(n))
+                if i < 0:
+                    continue
+                for j in range(i + 1, n):
+                    if sorted_x and (x[j] - x[i]) * (x[j] - x[i]) > hi2:
+                        break
+                    ax, ay, az = _pair(x, y, z, i, j)
+                    a = ax + ay + az
+                    if a < spacing2 or a < lo2 or a > hi2:
+                        continue
+                    for k in range(j + 1, n):
+                        if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > hi2:
+                            break
+                        dx = x[i] - x[k]
+                        dy = y[i] - y[k]
+                        dz = z[i] - z[k]
+                        b = dx * dx + dy * dy + dz * dz
+                        dx = x[j] - x[k]
+                        dy = y[j] - y[k]
+                        dz = z[j] - z[k]
+                        cc = dx * dx + dy * dy + dz * dz
+                        if b < lo2 or b > hi2 or cc < lo2 or cc > hi2:
+                            continue
+                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                        if v < 0.0 or v > v_hi:
+                            continue
+                        at = _cell_of(a, b, cc, u, keys)
+                        if at < 0:
+                            continue
+                        found[c] += 1
+                        s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
+                        if v <= values[c, s, per_slot - 1]:
+                            continue
+                        r = per_slot - 1
+                        while r > 0 and values[c, s, r - 1] < v:
+                            values[c, s, r] = values[c, s, r - 1]
+                            triples[c, s, r, 0] = triples[c, s, r - 1, 0]
+                            triples[c, s, r, 1] = triples[c, s, r - 1, 1]
+                            triples[c, s, r, 2] = triples[c, s, r - 1, 2]
+                            r -= 1
+                        values[c, s, r] = v
+                        triples[c, s, r, 0] = i
+                        triples[c, s, r, 1] = j
+                        triples[c, s, r, 2] = k
+    return values, triples, found

@@ -123,6 +123,26 @@ def _best_common(con, others):
     return con.execute(sql.text("match/16_common"), {"others": others}).fetchall()[0][0]
 
 
+def _prepare(con, p, log, refs_are_members=False):
+    """Steps 1-6 on ``member_features`` and ``ref_features`` (with ``refs_are_members``: a
+    view of table ``members``, made here); the found and searched tables start empty."""
+    t0 = time.perf_counter()
+    sql.script(con, "match/00_macros")
+    n_members = sql.materialise(con, "members", "match/01_members")
+    if refs_are_members:
+        con.execute("create or replace temp view ref_features as select * from members").fetchall()
+    sql.materialise(con, "sub_cells", "match/02_sub_cells")
+    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"]})
+    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"]})
+    sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
+    n_reach = sql.materialise(con, "reach", "match/06_reach")
+    log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
+        f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
+    con.execute("create or replace temp table found "
+                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
+    con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+
+
 def join(con, features_glob, cfg, log=print):
     """Run the join; leave table ``matches`` in ``con`` and return its statistics.
 
@@ -142,19 +162,11 @@ def join(con, features_glob, cfg, log=print):
     p = _params(cfg)
     mode = cfg["matches"]["mode"]
     t0 = time.perf_counter()
-    sql.script(con, "match/00_macros")
     sql.view_parquet(con, "features", features_glob)
-    n_members = sql.materialise(con, "members", "match/01_members")
-    sql.materialise(con, "sub_cells", "match/02_sub_cells")
-    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"]})
-    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"]})
-    sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
-    n_reach = sql.materialise(con, "reach", "match/06_reach")
-    log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
-        f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
-    con.execute("create or replace temp table found "
-                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
-    con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+    # one level: the candidate ids already run in descending q, and every grasp is a reference
+    con.execute("create or replace temp view member_features as "
+                "select *, candidate as member_rank from features").fetchall()
+    _prepare(con, p, log, refs_are_members=True)
     stats = {"mode": mode, "searches": []}
     if mode == "full":
         con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
@@ -167,13 +179,37 @@ def join(con, features_glob, cfg, log=print):
     return stats
 
 
-WORK_TABLES = ("members", "sub_cells", "refs", "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes",
+def join_levels(con, cfg, part, refs, members, log=print):
+    """Every candidate of ``part`` in levels ``refs`` (lo, hi) against the members of
+    levels ``members`` (lo, hi) of view ``features``: each grasp's best match among those
+    members in every other part, in table ``matches`` (see :mod:`pipeline.descent`).
+
+    Returns
+    -------
+    dict : the search's statistics
+    """
+    p = _params(cfg)
+    sql.materialise(con, "member_features", "match/descent_members", {"lo": members[0], "hi": members[1]})
+    sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
+    _prepare(con, p, log)
+    con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
+    stats = search(con, p, log, f"{part}, levels {refs[0]}-{refs[1]}, against levels {members[0]}-{members[1]}")
+    sql.materialise(con, "matches", "match/17_matches")
+    return stats
+
+
+WORK_TABLES = ("member_features", "ref_features", "members", "sub_cells", "refs", "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes",
                "pending", "lists", "open", "hits", "found", "searched")
 
 
 def drop_work_tables(con):
     """Free the join's intermediate tables (``matches`` stays)."""
     con.execute("drop view if exists asked").fetchall()
+    for view in ("member_features", "ref_features"):
+        kind = con.execute("select table_type from information_schema.tables where table_name = $1",
+                           [view]).fetchall()
+        if kind and kind[0][0] == "VIEW":
+            con.execute(f'drop view "{view}"').fetchall()
     for table in WORK_TABLES:
         con.execute(f'drop table if exists "{table}"').fetchall()
 

@@ -51,6 +51,7 @@ class PartQuality:
     v_hi_used: float = 0.0       # upper edge of the counted range
     key_min_part: int = 0        # tie key of v_min_part
     beta_exceeded: int = 0       # > beta grasps kept: the part's top values tie (0: no)
+    cols: tuple = (0, 1, 2)      # band coordinate of each column of ``points``
 
 
 def _params(cfg):
@@ -140,7 +141,7 @@ def prepare(bands):
         # the sorted axis becomes column 0 (both measures are symmetric in the axes),
         # where the kernels stop their loops at contacts too far apart for the window
         cols = [axis] + [c for c in range(3) if c != axis]
-        windows.append(PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order))
+        windows.append(PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order, cols=tuple(cols)))
     return windows
 
 

@@ -30,6 +30,7 @@ def clamp_table(doc):
             for name, pl in g["placements"].items():
                 rows.append({
                     "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
+                    "level": pl.get("level", 0),
                     "contact": g["contacts"][k], "axis": g["axes"][k],
                     "distance_error": pl["distance_error"][k], "axis_angle_deg": pl["axis_angle_deg"][k],
                     "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
@@ -154,6 +155,30 @@ section { border-top: 1px solid #ddd; margin-top: 1.5em; }
 </style>"""
 
 
+def _descent_section(d):
+    """How far below the window the search went (pipeline.descent), one row per level."""
+    if not d.get("enabled"):
+        return ("<section><h2>Search below the window</h2><p>Off (quality.descent = false): the search "
+                "kept the paper's single window.</p></section>")
+    if not d.get("ran"):
+        return ("<section><h2>Search below the window</h2><p>Not needed: the window holds a grasp "
+                "common to all parts.</p></section>")
+    verdict = {"common": "a grasp common to all parts was found",
+               "floor": f"no grasp common to all parts down to the floor, Q = {d['floor_q']:.4g}",
+               "time budget": "stopped by the time budget (quality.descent_seconds) before the floor",
+               "size budget": "stopped by the size budget (quality.descent_candidates) before the floor"}[d["stopped"]]
+    rows = [{"level": v["level"], "leader Q from": v["q_hi"], "leader Q to": v["q_lo"], "cells": v["cells"],
+             **{f"{p}: kept / compatible": f"{v['candidates'][p]:,} / {v['compatible'][p]:,}" for p in v["candidates"]},
+             "seconds": v["seconds"], "join seconds": v["join_seconds"], "common": v["common"]}
+            for v in d["levels"]]
+    exact = ("Every compatible grasp was kept, so the statement is exact." if d["exact"] else
+             "Cells held more compatible grasps than quality.descent_per_cell keeps; the best of each "
+             "were searched.")
+    return (f"<section><h2>Search below the window</h2><p>Led by {html.escape(d['leader'])} (the fewest "
+            f"candidates in the window): {len(d['levels'])} levels, down to Q = {d['lowest_q']:.4g}; "
+            f"{verdict}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
+
+
 def write(out, loaded, result, doc):
     """Write ``out/report.html`` and the Fig. 7 and Fig. 8 PNGs; return the report path.
 
@@ -197,7 +222,7 @@ def write(out, loaded, result, doc):
                         for k in range(3)]
             html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
                           + _table(contacts, list(contacts[0])) + _table(mine, [
-                              "part", "window_source", "clamp", "distance_error", "axis_angle_deg", "approach",
+                              "part", "window_source", "level", "clamp", "distance_error", "axis_angle_deg", "approach",
                               "approach_spread_deg",
                               "rotary_dof"]))
             for name, pl in g["placements"].items():
@@ -223,6 +248,7 @@ def write(out, loaded, result, doc):
     sections.append("<section><h2>VBQM distributions and the window (Fig. 7)</h2>" + "".join(fig7) + "</section>")
     sections.append("<section><h2>Window per part</h2>" + _table(list(window.values()), [
         "part", "boundary_triangles", "q_max_part", "q_min_part", "window_source", "candidates"]) + "</section>")
+    sections.append(_descent_section(result.get("descent") or {}))
     page = ("<!doctype html><html><head><meta charset=\"utf-8\"><title>smcog report</title>" + STYLE
             + "</head><body>" + "".join(sections) + CHECK + "</body></html>")
     store.write_text(page, out / "report.html")

@@ -11,6 +11,9 @@
     out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
     out/features/part=<name>/data.parquet    every admissible view of every candidate
     out/matches.parquet                      per candidate and other part: its best match
+    out/descent.parquet                      the levels searched below the window (when no
+                                             grasp of the window serves every part), whose
+                                             candidates are candidates/part=<name>/level-<k>.parquet
     out/cover.parquet                        per candidate: the parts it serves, worst q
     out/design.json, out/design.parquet      the verified end-effector design
     out/run.json                             per-stage seconds, counts, peak RSS
@@ -40,7 +43,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import boundary, candidates, config, cover, design, figures, matches, parts, quality, report, sql, store
+from . import (boundary, candidates, config, cover, descent, design, figures, matches, parts, quality, report,
+               sql, store)
 from .errors import InputError, MemoryLimitError
 
 
@@ -67,6 +71,7 @@ class Context:
     windows: list = None          # quality's in-memory product (None when read back)
     summary: quality.Window = None  # the window (V_max, Q_max, Q_min, own windows)
     join: dict = None             # the join's statistics (mode, searched)
+    descent: dict = None          # how far below the window the search went (pipeline.descent)
     chosen: dict = None           # the cover
     doc: dict = None              # the design document
     checked: int = 0              # placements verified
@@ -263,23 +268,36 @@ def _nothing_back(ctx, record):
 
 def _matches(ctx):
     ctx.before_writing()
+    descent.clear(ctx.out)          # a killed descent's levels are not the window's candidates
     con = ctx.con()
     ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log)
-    store.write_table(con.table("matches").arrow(), ctx.out / "matches.parquet")
     matches.drop_work_tables(con)
+    ctx.descent = {"enabled": ctx.cfg["quality"]["descent"], "ran": False}
+    if ctx.cfg["quality"]["descent"] and not _common_in_window(con, len(ctx.names)):
+        ctx.descent = descent.run(ctx)
+        sql.view_parquet(con, "candidates", store.glob(ctx.out / "candidates"))
+    store.write_table(descent.table(ctx.descent), ctx.out / "descent.parquet")
+    store.write_table(con.table("matches").arrow(), ctx.out / "matches.parquet")
     con.execute("drop table matches").fetchall()
     sql.view_parquet(con, "matches", str(ctx.out / "matches.parquet"))
-    return {"join": ctx.join}
+    return {"join": ctx.join, "descent": ctx.descent}
+
+
+def _common_in_window(con, parts):
+    """Whether some grasp of the window's join matches in every other part."""
+    return con.execute("select count(*) from (select part, candidate from matches group by all "
+                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0] > 0
 
 
 def _matches_back(ctx, record):
     ctx.join = record["join"]
+    ctx.descent = record["descent"]
 
 
 def _cover(ctx):
     ctx.before_writing()
     con = ctx.con()
-    cover.searched_view(con, ctx.join["searched"])
+    cover.searched_view(con, ctx.join["searched"], ctx.descent.get("leader"))
     store.write_table(cover.served(con).arrow(), ctx.out / "cover.parquet")
     ctx.chosen = cover.choose(con, ctx.names)
     return {"chosen": ctx.chosen}
@@ -316,6 +334,7 @@ def _result(ctx):
         "verified_placements": ctx.checked,
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
+        "descent": ctx.descent,
         "window": {"q_min": ctx.summary.q_min, "q_max": ctx.summary.q_max, "v_max": ctx.summary.v_max,
                    "own": ctx.summary.to_dict()["own"]},
         "candidates": counts,
@@ -337,6 +356,9 @@ def _report(ctx):
     return {}
 
 
+_WINDOW = ("quality.measure", "quality.beta", "quality.histogram_bins", "quality.sample_size", "quality.seed")
+_DESCENT = ("quality.descent", "quality.q_floor", "quality.descent_beta", "quality.descent_per_cell",
+            "quality.descent_seconds", "quality.descent_candidates")
 # the quality stage reads the candidate-validity keys (they decide which triples count)
 _VALIDITY = ("candidates.min_clamp_spacing", "candidates.min_height_ratio", "candidates.max_memory_gib")
 
@@ -345,12 +367,14 @@ STAGES = (
     Stage("boundary", ("parts",), ("boundary",),
           ("boundary/part={part}/data.parquet", "figures/boundary/{part}.png"),
           _boundary, _boundary_back),
-    Stage("quality", ("boundary",), ("quality",) + _VALIDITY,
+    Stage("quality", ("boundary",), _WINDOW + _VALIDITY,
           ("quality/histogram.parquet", "quality/window.parquet"), _quality, _quality_back),
     # the binned feature columns depend on the tolerance and the bins per range
     Stage("candidates", ("quality",), ("matches.distance_tolerance", "matches.bins_per_range"),
           ("candidates", "features"), _candidates, _nothing_back),
-    Stage("matches", ("candidates",), ("matches",), ("matches.parquet",), _matches, _matches_back),
+    # the join, and the descent below the window when the window holds no common grasp
+    Stage("matches", ("candidates",), ("matches",) + _DESCENT, ("matches.parquet", "descent.parquet"),
+          _matches, _matches_back),
     Stage("cover", ("matches",), (), ("cover.parquet",), _cover, _cover_back),
     Stage("design", ("cover",), ("verify",), ("design.json", "design.parquet"), _design, _design_back),
     Stage("report", ("design",), (), ("run.json", "report.html"), _report, _nothing_back),

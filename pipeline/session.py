@@ -2,7 +2,8 @@
 
 ``python -m pipeline sql RUN`` (or ``make sql RUN=...``). Views: ``parts``,
 ``boundary``, ``quality`` (the VBQM histogram), ``windows`` (the window per part), ``candidates``,
-``features``, ``matches``, ``cover``, ``design`` (each only when the run wrote it).
+``features``, ``matches``, ``descent`` (the levels below the window), ``cover``, ``design``
+(each only when the run wrote it).
 When standard input is a terminal it is an interactive prompt; otherwise it runs the
 SQL it reads there and prints each result, so it can be scripted.
 
@@ -26,6 +27,7 @@ VIEWS = {
     "candidates": "candidates",
     "features": "features",
     "matches": "matches.parquet",
+    "descent": "descent.parquet",
     "cover": "cover.parquet",
     "design": "design.parquet",
 }

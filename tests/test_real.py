@@ -43,6 +43,13 @@ def test_openamr_thin_solids(shared, tmp_path):
             assert np.allclose(tri.mean(axis=1), pl["points"], atol=1e-6)
     for name in names:   # the figure of every band, to check the reduction by eye
         assert (tmp_path / "r" / "figures" / "boundary" / f"{name}.png").stat().st_size > 10_000
+    # the paper's window keeps one Motor-bracket grasp and needs two grippers; the descent
+    # below it, led by the Motor bracket, finds one gripper for all six parts
+    motor = "MMP.03.00.00.003_Motor_bracket"
+    d = result["descent"]
+    assert d["ran"] and d["leader"] == motor and d["stopped"] == "common"
+    assert result["candidates"][motor] > 10_000
+    assert result["common"] and result["grasps"] == 1
 
 
 def test_step_family_with_a_forbidden_zone(shared, tmp_path):
@@ -68,7 +75,9 @@ def test_step_family_with_a_forbidden_zone(shared, tmp_path):
 
 def test_shells_mixed_family(shared, tmp_path):
     folder = shared / "real" / "shells"
-    result, _ = _run(folder, tmp_path / "r")
+    # the paper's single window: the coarse hood's own window serves it (the descent below
+    # the window finds one grasp for all five, bench/bench_descent.py)
+    result, _ = _run(folder, tmp_path / "r", ["quality.descent=false"])
     names = [f.stem for f in sorted(folder.iterdir())]
     doc = _check_design(tmp_path / "r", result, names)
     # the coarse hood has no triple in the family window: it gets its own

@@ -1,12 +1,13 @@
 -- matches, step 1, members: every feature view of every candidate, the rows a reference
 -- grasp is matched against, located in its sub-cell (bin_0, bin_1, bin_2: the binned
--- feature columns). member_order = candidate * 8 + view: candidate ids run in descending
--- q within a part, ties by id (pipeline.candidates), so a smaller member_order is a
--- better match: higher q, or equal q and the smaller id.
--- input view: features
+-- feature columns). member_order = member_rank * 8 + view, where member_rank orders a
+-- part's candidates by descending q, ties by id (the candidate id itself within one
+-- level, pipeline.candidates), so a smaller member_order is a better match: higher q,
+-- or equal q and the smaller id.
+-- input view: member_features (the features searched, with member_rank)
 select
     part, candidate, view, q,
     side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
     bin_0, bin_1, bin_2,
-    candidate * 8 + view as member_order
-from features
+    member_rank * 8 + view as member_order
+from member_features

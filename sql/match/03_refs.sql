@@ -2,7 +2,7 @@
 -- match range reaches per side (from_k..to_k) and its group: the references of one part
 -- that reach the same bins share one group_id, so the work per sub-cell is done once per
 -- group, not once per grasp.
--- input table: members; parameters: $tol, $u
+-- input view: ref_features (the candidates searched); parameters: $tol, $u
 with reaching as (
     select
         part, candidate, q,
@@ -10,7 +10,7 @@ with reaching as (
         bin_from(side_0, $tol, $u) as from_0, bin_to(side_0, $tol, $u) as to_0,
         bin_from(side_1, $tol, $u) as from_1, bin_to(side_1, $tol, $u) as to_1,
         bin_from(side_2, $tol, $u) as from_2, bin_to(side_2, $tol, $u) as to_2
-    from members
+    from ref_features
     where view = 0
 )
 select

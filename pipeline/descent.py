@@ -1,0 +1,352 @@
+"""The descent: when the window holds no grasp common to all parts, search on down.
+
+The paper's window (eqs. 6-8) is set by two parts: the one with the smallest maximum
+(the top) and the one densest near that top (the bottom). In a family of mixed sizes
+the smallest part then keeps one or two candidates, so only one or two of its grasps
+are ever tried. The descent is led by that part, the *leader* (the fewest candidates in
+the window; ties by name):
+
+* level ``k`` takes the leader's next grasps in descending Q (at most
+  ``quality.descent_beta``, never below ``quality.q_floor * Q_max``), counted and
+  enumerated exactly with the window's own passes (:func:`pipeline.quality.count_window`,
+  :func:`pipeline.quality.fill`);
+* every other part gets, as candidates, grasps *compatible* with those, whatever their
+  Q: valid, no higher than Q_max (the paper's rule with a lower Q_min), with sorted sides
+  in a cell (a box of sorted-side bins of the join's width) that the match range of a
+  leader grasp reaches. Any grasp that matches a leader grasp under some labelling has
+  its sorted sides in that range (matching intervals are monotone). A dense part has
+  far more of them than any join needs (neighbouring band triangles make near-identical
+  grasps: on openamr the Center bracket has 6.6e7 for 12,500 Motor-bracket grasps), so
+  each cell keeps the ``quality.descent_per_cell`` best by Q of each class of sorted
+  polar angles (every clamp axis against the grasp plane, 30-degree classes), found in
+  one pass (:func:`pipeline.kernels.compatible_best`). A cell is searched once, at the
+  first level that reaches it, so its candidates do not depend on how the levels split;
+* the leader's new grasps are joined against every candidate kept, the window's and
+  every level's, and its earlier levels' grasps against the new candidates
+  (:func:`pipeline.matches.join_levels`); the other parts' new candidates are members of
+  the joins, not references (they were chosen as the leader's possible matches). Nothing
+  is joined twice: the window's join and the earlier levels' stand. The searched grasps
+  (those the cover chooses from) are the window's and the leader's.
+
+The search stops at the first level after which some grasp serves every part, at the
+floor, or at a budget (``quality.descent_seconds``, ``quality.descent_candidates``).
+So "no common grasp" means: no grasp of the leader with Q at or above the lowest level
+searched is matched, within the join's tolerances, on every other part by one of the
+grasps kept in its cells; where no cell held more than it keeps (``thinned`` = 0 in
+``descent.parquet``) that is every compatible grasp, and the statement is exact.
+
+The new candidates go to ``candidates/part=<name>/level-<k>.parquet`` and
+``features/part=<name>/level-<k>.parquet`` (column ``level``); the levels' figures to
+``descent.parquet``.
+"""
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pyarrow as pa
+
+from . import candidates, kernels, matches, quality, sql, store
+
+CELL_BATCH = 20000   # leader grasps whose cells are made at once (memory)
+CHUNKS = 8           # parallel items of the compatible pass (fixed: results do not depend on threads)
+
+
+@dataclass
+class Level:
+    """One level's figures: the leader's Q range, per part its compatible grasps found
+    and the candidates kept, the cells searched, seconds."""
+
+    level: int
+    leader: str
+    q_hi: float
+    q_lo: float
+    candidates: dict = field(default_factory=dict)
+    compatible: dict = field(default_factory=dict)
+    thinned: dict = field(default_factory=dict)   # compatible grasps a full cell left out
+    cells: int = 0
+    seconds: float = 0.0
+    join_seconds: float = 0.0
+    common: bool = False
+
+
+def _sorted_sides(points, triples):
+    """(c, 3) ascending side lengths of each triple of ``points``."""
+    p = points[triples]
+    s = np.stack([np.linalg.norm(p[:, 1] - p[:, 2], axis=1), np.linalg.norm(p[:, 0] - p[:, 2], axis=1),
+                  np.linalg.norm(p[:, 0] - p[:, 1], axis=1)], axis=1)
+    return np.sort(s, axis=1)
+
+
+def cells(sides, tol, u):
+    """The cells the match ranges of grasps with sorted ``sides (c, 3)`` reach.
+
+    A side ``s`` reaches bins ``floor(ln(s (1 - tol)) / u)`` .. ``floor(ln(s (1 + tol)) / u)``,
+    widened by 1e-9 of a bin as in the join (``sql/match/00_macros.sql``).
+
+    Returns
+    -------
+    keys : (m,) int64, sorted and unique (see :func:`pipeline.kernels.cell_key`)
+    """
+    keys_all = [np.empty(0, np.int64)]
+    for lo in range(0, len(sides), CELL_BATCH):
+        s = sides[lo:lo + CELL_BATCH]
+        first = np.floor(np.log(s * (1 - tol)) / u - 1e-9).astype(np.int64)
+        last = np.floor(np.log(s * (1 + tol)) / u + 1e-9).astype(np.int64)
+        span = int((last - first).max()) + 1
+        d = np.arange(span)
+        b = [first[:, k, None] + d[None, :] for k in range(3)]          # (c, span) each
+        ok = [b[k] <= last[:, k, None] for k in range(3)]
+        shape = (len(s), span, span, span)
+        b0 = np.broadcast_to(b[0][:, :, None, None], shape)
+        b1 = np.broadcast_to(b[1][:, None, :, None], shape)
+        b2 = np.broadcast_to(b[2][:, None, None, :], shape)
+        mask = ok[0][:, :, None, None] & ok[1][:, None, :, None] & ok[2][:, None, None, :]
+        # a sorted triple has b0 <= b1 <= b2: cells out of that order hold nothing
+        mask &= (b0 <= b1) & (b1 <= b2)
+        off = kernels.CELL_OFFSET
+        key = (((b0 + off) << (2 * kernels.CELL_BITS)) | ((b1 + off) << kernels.CELL_BITS) | (b2 + off))
+        keys_all.append(np.unique(key[mask]))
+    return np.unique(np.concatenate(keys_all))
+
+
+def side_range(keys, u):
+    """The shortest and longest side any cell of ``keys`` holds (whole bins), so the
+    compatible pass may skip pairs outside it without changing what a cell holds."""
+    if len(keys) == 0:
+        return 1.0, 0.0
+    mask = (1 << kernels.CELL_BITS) - 1
+    first = (keys >> (2 * kernels.CELL_BITS)) - kernels.CELL_OFFSET
+    last = (keys & mask) - kernels.CELL_OFFSET
+    return float(np.exp(first.min() * u)), float(np.exp((last.max() + 1) * u))
+
+
+class Descent:
+    """The state of one descent: the parts' sorted points, the leader, the cells taken,
+    the next candidate id per part, and the levels done."""
+
+    def __init__(self, bands, summary, cfg, con, names, log):
+        self.cfg, self.summary, self.log, self.con = cfg, summary, log, con
+        q = cfg["quality"]
+        self.beta = int(q["descent_beta"])
+        self.v_floor = float(q["q_floor"]) * summary.v_top
+        self.parts = {w.name: w for w in quality.prepare(bands)}
+        self.normals = {}
+        for name, w in self.parts.items():
+            b = bands[name]
+            nrm = np.column_stack([b["nx"], b["ny"], b["nz"]]).astype(np.float64)[w.order]
+            self.normals[name] = np.ascontiguousarray(nrm[:, list(w.cols)])
+        self.bands = bands
+        counts = dict(con.execute("select part, count(*) from candidates group by part").fetchall())
+        self.next_id = dict(con.execute("select part, max(candidate) + 1 from candidates group by part").fetchall())
+        self.leader = min(names, key=lambda n: (counts.get(n, 0), n))
+        lowest = con.execute("select min(v) from candidates where part = $1", [self.leader]).fetchall()[0][0]
+        self.v_below = np.nextafter(lowest, 0.0) if lowest is not None else summary.v_hi
+        w = self.parts[self.leader]
+        rng = np.random.default_rng(q["seed"])
+        w.sample, w.valid_fraction = quality.sample_values(w.points, cfg, int(q["sample_size"]), rng)
+        self.taken = np.empty(0, np.int64)
+        self.levels = []
+        self.added = 0
+        tol = float(cfg["matches"]["distance_tolerance"])
+        self.tol, self.u = tol, candidates.bin_width(cfg)
+        self.cone = math.degrees(math.atan(float(cfg["matches"]["friction"])))
+        c = cfg["candidates"]
+        self.spacing, self.height = float(c["min_clamp_spacing"]), float(c["min_height_ratio"])
+        self.measure = kernels.MEASURES[q["measure"]]
+
+    # --- one level ---------------------------------------------------------------------
+
+    def _leader_grasps(self):
+        """The leader's next grasps below the last level, at most ``descent_beta``, none
+        below the floor, descending (ties kept whole): triples (sorted positions), values."""
+        w = self.parts[self.leader]
+        if self.v_below < self.v_floor:
+            return None, None
+        cfg = {**self.cfg, "quality": {**self.cfg["quality"], "beta": self.beta}}
+        quality.count_window(w, cfg, self.v_below)
+        quality.fill(w, cfg, self.v_below)
+        keep = (w.values >= max(w.v_min_part, self.v_floor)) & (w.values <= self.v_below)
+        triples, values = w.triples[keep], w.values[keep]
+        w.triples = w.values = w.hist = None
+        order = np.lexsort((np.arange(len(values)), -values))
+        return triples[order], values[order]
+
+    def _compatible(self, name, keys, side_lo, side_hi):
+        """Part ``name``'s new candidates: the best ``descent_per_cell`` compatible grasps
+        per cell and polar class, less those already in its window. Returns band-row
+        triples (c, 3) int64, values (c,), how many compatible grasps it found and how
+        many of them the cells kept."""
+        w = self.parts[name]
+        m = int(self.cfg["quality"]["descent_per_cell"])
+        values, triples, found = kernels.compatible_best(
+            w.points, self.normals[name], self.spacing, self.height, self.measure, self.summary.v_hi,
+            side_lo, side_hi, self.u, keys, kernels.POLAR_CODE, m, CHUNKS)
+        # the best m of each slot over the chunks (ties: the earlier chunk, then rank)
+        values = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
+        triples = triples.transpose(1, 0, 2, 3).reshape(triples.shape[1], -1, 3)
+        best = np.argsort(-values, axis=1, kind="stable")[:, :m]
+        values = np.take_along_axis(values, best, axis=1).ravel()
+        triples = np.take_along_axis(triples, best[:, :, None], axis=1).reshape(-1, 3)
+        kept = np.isfinite(values)
+        values, triples = values[kept], triples[kept]
+        keep = ~quality.in_window(values, self.summary, name)
+        return w.order[triples[keep]].astype(np.int64), values[keep], int(found.sum()), int(kept.sum())
+
+    def level(self, k, out):
+        """Find level ``k``'s candidates and write them; returns its :class:`Level`, or why
+        the search stops: ``"floor"`` (the leader has no grasp left above the floor) or
+        ``"size budget"``."""
+        if self.added >= int(self.cfg["quality"]["descent_candidates"]):
+            return "size budget"
+        t = time.perf_counter()
+        triples, values = self._leader_grasps()
+        if triples is None or len(values) == 0:
+            return "floor"
+        v_max = self.summary.v_max
+        lvl = Level(k, self.leader, q_hi=float(values[0] / v_max), q_lo=float(values[-1] / v_max))
+        w = self.parts[self.leader]
+        sides = _sorted_sides(w.points, triples)
+        keys = cells(sides, self.tol, self.u)
+        keys = keys[~np.isin(keys, self.taken, assume_unique=True)]
+        self.taken = np.union1d(self.taken, keys)
+        lvl.cells = len(keys)
+        side_lo, side_hi = side_range(keys, self.u)
+        new = {self.leader: (w.order[triples].astype(np.int64), values)}
+        lvl.compatible[self.leader] = len(values)
+        lvl.thinned[self.leader] = 0
+        for name in self.parts:
+            if name != self.leader:
+                tri, val, found, kept = self._compatible(name, keys, side_lo, side_hi)
+                new[name] = (tri, val)
+                lvl.compatible[name] = found
+                lvl.thinned[name] = found - kept
+        self.v_below = np.nextafter(values[-1], 0.0)
+        for name, (tri, val) in new.items():
+            cand, view = candidates.tables(name, tri, val, self.bands[name], self.summary, self.cfg,
+                                           first=int(self.next_id[name]), level=k)
+            self.next_id[name] += len(val)
+            lvl.candidates[name] = len(val)
+            self.added += len(val)
+            sub = store.part_dir(name)
+            store.write_table(cand, out / "candidates" / sub / f"level-{k}.parquet")
+            store.write_table(view, out / "features" / sub / f"level-{k}.parquet")
+        lvl.seconds = time.perf_counter() - t
+        return lvl
+
+
+def clear(out):
+    """Remove every descent level's files from the run folder (a rerun starts clean)."""
+    for folder in ("candidates", "features"):
+        for f in (out / folder).glob("part=*/level-*.parquet"):
+            f.unlink()
+
+
+def _merge(con):
+    """Add a join's matches to those kept."""
+    con.execute("insert into kept_matches select * from matches").fetchall()
+    con.execute("drop table matches").fetchall()
+
+
+def _best(con):
+    """Keep, per grasp and other part, its best match over the levels joined (the highest
+    match_q; ties: the smaller candidate id, then view)."""
+    con.execute("create or replace temp table kept_matches as select * from kept_matches qualify row_number() "
+                "over (partition by part, candidate, match_part order by match_q desc, match_candidate, "
+                "match_view) = 1").fetchall()
+
+
+def _common(con, parts):
+    return con.execute("select count(*) from (select part, candidate from kept_matches group by all "
+                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0]
+
+
+def run(ctx):
+    """Descend from the window, level by level (``ctx``: the run's context, with table
+    ``matches`` of the window's join in its connection). Leaves the merged best matches
+    in table ``matches`` and returns the descent's record for run.json."""
+    cfg, con, log = ctx.cfg, ctx.con(), ctx.log
+    q = cfg["quality"]
+    t0 = time.perf_counter()
+    con.execute("create or replace temp table kept_matches as select * from matches").fetchall()
+    con.execute("drop table matches").fetchall()
+    d = Descent(ctx.bands, ctx.summary, cfg, con, ctx.names, log)
+    floor_q = float(q["q_floor"]) * ctx.summary.q_max
+    log(f"matches: descent: no grasp of the window serves every part; led by {d.leader} (the fewest "
+        f"candidates), down to Q = {floor_q:.6g} (quality.q_floor = {q['q_floor']} of Q_max)")
+    stopped, k = None, 0
+    while stopped is None:
+        if time.perf_counter() - t0 > float(q["descent_seconds"]):
+            stopped = "time budget"
+            break
+        k += 1
+        lvl = d.level(k, ctx.out)
+        if isinstance(lvl, str):
+            stopped = lvl
+            break
+        features_glob = store.glob(ctx.out / "features")
+        sql.view_parquet(con, "features", features_glob)
+        tj = time.perf_counter()
+        # the leader's new grasps against every candidate kept, then its earlier levels'
+        # grasps against the new candidates (the others' new candidates are members only:
+        # they were chosen as the leader's possible matches)
+        matches.join_levels(con, cfg, d.leader, refs=(k, k), members=(0, k), log=log)
+        _merge(con)
+        matches.drop_work_tables(con)
+        if k > 1:
+            matches.join_levels(con, cfg, d.leader, refs=(1, k - 1), members=(k, k), log=log)
+            _merge(con)
+            matches.drop_work_tables(con)
+            _best(con)
+        lvl.join_seconds = time.perf_counter() - tj
+        lvl.common = _common(con, len(ctx.names)) > 0
+        d.levels.append(lvl)
+        store.kill_point(f"matches:descent level {k}")
+        log(f"matches: descent level {k}: {d.leader} Q {lvl.q_hi:.6g} .. {lvl.q_lo:.6g}; new candidates "
+            + ", ".join(f"{n} {c:,}" for n, c in lvl.candidates.items())
+            + f"; {lvl.cells:,} cells; {lvl.seconds:.1f} s + join {lvl.join_seconds:.1f} s"
+            + ("; a grasp serves every part" if lvl.common else ""))
+        if lvl.common:
+            stopped = "common"
+    con.execute("alter table kept_matches rename to matches").fetchall()
+    lowest = d.levels[-1].q_lo if d.levels else float(d.v_below / ctx.summary.v_max)
+    exact = all(not any(v.thinned.values()) for v in d.levels)
+    record = {"enabled": True, "ran": True, "leader": d.leader, "levels": [asdict(v) for v in d.levels],
+              "stopped": stopped, "floor_q": floor_q, "lowest_q": lowest, "exact": exact,
+              "candidates_added": d.added, "seconds": time.perf_counter() - t0}
+    if stopped != "common":
+        budget = {"time budget": f"quality.descent_seconds = {q['descent_seconds']} s",
+                  "size budget": f"quality.descent_candidates = {q['descent_candidates']:,}"}.get(stopped)
+        ctx.warn(f"descent: no grasp common to all parts down to Q = {lowest:.6g} "
+                 + (f"(the floor, {floor_q:.6g})" if stopped == "floor"
+                    else f"only: the {stopped} ran out ({budget}); raise it to look further")
+                 + f"; {len(d.levels)} levels led by {d.leader}"
+                 + ("" if exact else f", searching the best quality.descent_per_cell = {q['descent_per_cell']} "
+                    "compatible grasps per cell of each other part"))
+    return record
+
+
+def table(record):
+    """``descent.parquet``: one row per level and part (no rows when the search did not
+    descend)."""
+    rows = {"level": [], "leader": [], "part": [], "candidates": [], "compatible": [], "thinned": [], "leader_q_hi": [],
+            "leader_q_lo": [], "cells": [], "seconds": [], "join_seconds": [], "common": []}
+    for lvl in record.get("levels", []):
+        for part, n in lvl["candidates"].items():
+            rows["level"].append(lvl["level"])
+            rows["leader"].append(lvl["leader"])
+            rows["part"].append(part)
+            rows["candidates"].append(n)
+            rows["compatible"].append(lvl["compatible"][part])
+            rows["thinned"].append(lvl["thinned"][part])
+            rows["leader_q_hi"].append(lvl["q_hi"])
+            rows["leader_q_lo"].append(lvl["q_lo"])
+            rows["cells"].append(lvl["cells"])
+            rows["seconds"].append(lvl["seconds"])
+            rows["join_seconds"].append(lvl["join_seconds"])
+            rows["common"].append(lvl["common"])
+    return pa.table(rows, schema=pa.schema([
+        ("level", pa.int32()), ("leader", pa.string()), ("part", pa.string()), ("candidates", pa.int64()),
+        ("compatible", pa.int64()), ("thinned", pa.int64()),
+        ("leader_q_hi", pa.float64()), ("leader_q_lo", pa.float64()), ("cells", pa.int64()),
+        ("seconds", pa.float64()), ("join_seconds", pa.float64()), ("common", pa.bool_())]))

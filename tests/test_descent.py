@@ -1,0 +1,231 @@
+"""The descent below the window (pipeline.descent): the paper's window starves the small
+part of a mixed family; the descent finds the planted grasp, ends at its floor or budget
+when there is none, and does not depend on how its levels split."""
+import itertools
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import trimesh
+
+from pipeline import config, descent, examples, kernels, quality, run
+
+ROOT = run.Path(__file__).resolve().parent.parent
+BASE = ["quality.beta=20000"]
+
+
+def _run(folder, out, overrides=()):
+    cfg = config.load(ROOT / "configs" / "default.toml", BASE + list(overrides))
+    return run.run(folder, out, cfg, log=lambda m: None)
+
+
+@pytest.fixture(scope="module")
+def flange_family(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("flange")
+    examples.write_flange_family(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def descended(flange_family, tmp_path_factory):
+    out = tmp_path_factory.mktemp("descended") / "r"
+    return out, _run(flange_family, out)
+
+
+def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
+    result = _run(flange_family, tmp_path / "r", ["quality.descent=false"])
+    assert not result["common"] and result["grasps"] >= 2
+    # the small part keeps a handful of candidates, all with a clamp on the flange
+    assert result["candidates"]["small_flange"] < 10
+    assert result["descent"] == {"enabled": False, "ran": False}
+    assert pq.read_table(tmp_path / "r" / "descent.parquet").num_rows == 0
+
+
+def test_the_descent_finds_the_planted_grasp(descended):
+    out, result = descended
+    assert result["common"] and result["grasps"] == 1 and result["verified_placements"] == 3
+    d = result["descent"]
+    assert d["ran"] and d["leader"] == "small_flange" and d["stopped"] == "common"
+    assert d["lowest_q"] < result["window"]["q_min"]
+    g = json.loads((out / "design.json").read_text())["grasps"][0]
+    small = g["placements"]["small_flange"]
+    pts = np.array(small["points"])
+    # on the small part the clamps sit in the three shared flat corners, not on the flange
+    c = examples.CORNER
+    corners = [(0, 0), (examples.SMALL_W, 0), (0, examples.SMALL_H)]
+    for x, y in corners:
+        assert (np.abs(pts[:, :2] - [x, y]).max(axis=1) < c).any(), f"no clamp in the corner at {(x, y)}"
+    assert np.allclose(pts[:, 2], 0.0)
+    assert small["window_source"] == "descent" and small["level"] >= 1
+    assert all(max(pl["axis_angle_deg"]) <= 35.0 for pl in g["placements"].values())
+
+
+def test_the_descent_is_recorded(descended):
+    out, result = descended
+    table = pq.read_table(out / "descent.parquet").to_pydict()
+    levels = result["descent"]["levels"]
+    assert sorted(set(table["level"])) == [lvl["level"] for lvl in levels]
+    assert set(table["part"]) == set(result["parts"])
+    # each level's candidates are in the candidates table, under their level
+    got = pq.read_table(out / "candidates", partitioning=None).to_pydict()
+    for lvl in levels:
+        for part, n in lvl["candidates"].items():
+            assert sum(1 for p, l in zip(got["part"], got["level"]) if p == part and l == lvl["level"]) == n
+    assert result["candidates"]["small_flange"] > 1000
+    report = (out / "report.html").read_text()
+    assert "Search below the window" in report and "small_flange" in report
+
+
+def test_levels_split_or_whole_give_the_same_design(flange_family, tmp_path):
+    """Small levels (several) and one level over the same Q range of the leader: the same
+    candidates, so the same best common grasp."""
+    split = _run(flange_family, tmp_path / "split", ["quality.descent_beta=40000"])
+    assert len(split["descent"]["levels"]) >= 3
+    floor = float(np.nextafter(split["descent"]["lowest_q"] / split["window"]["q_max"], 0.0))
+    one = _run(flange_family, tmp_path / "one", ["quality.descent_beta=2000000", f"quality.q_floor={floor!r}"])
+    assert len(one["descent"]["levels"]) == 1
+    assert one["descent"]["lowest_q"] == split["descent"]["lowest_q"]
+    assert one["candidates"] == split["candidates"]
+    a = json.loads((tmp_path / "split" / "design.json").read_text())["grasps"][0]
+    b = json.loads((tmp_path / "one" / "design.json").read_text())["grasps"][0]
+    assert a["worst_q"] == b["worst_q"]
+    assert split["grasps_common_to_all"] == one["grasps_common_to_all"]
+
+
+def _corner(path, side=100.0, pitch=20.0):
+    """Three mutually perpendicular square plates meeting at a corner: every grasp spread
+    over two or three of them has clamp axes 90 degrees apart."""
+    n = int(side / pitch)
+    g = np.arange(n + 1) * pitch
+    a, b = (x.ravel() for x in np.meshgrid(g, g, indexing="ij"))
+    zero = np.zeros_like(a)
+    meshes = []
+    for v in (np.column_stack([a, b, zero]), np.column_stack([zero, a, b]), np.column_stack([b, zero, a])):
+        i, j = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+        p00, p10, p01, p11 = i * (n + 1) + j, (i + 1) * (n + 1) + j, i * (n + 1) + j + 1, (i + 1) * (n + 1) + j + 1
+        meshes.append(trimesh.Trimesh(v, np.concatenate([np.stack([p00, p10, p11], 1),
+                                                          np.stack([p00, p11, p01], 1)]), process=False))
+    mesh = trimesh.util.concatenate(meshes)
+    mesh.merge_vertices()
+    mesh.export(path)
+
+
+def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
+    folder = tmp_path / "unrelated"
+    folder.mkdir()
+    _corner(folder / "corner.stl")
+    v, f = examples.plate(examples.SHAPES["plate_hole"])
+    trimesh.Trimesh(v, f, process=False).export(folder / "plate.stl")
+    # one face of the corner holds grasps of up to 4/6 of its best: above 0.75 of Q_max
+    # every grasp spans two or three faces, which no flat plate matches
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(tmp_path / "r"),
+                           "--set", "quality.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "none common down to the floor" in proc.stdout
+    assert "no grasp common to all parts down to Q =" in proc.stderr and "(the floor," in proc.stderr
+    result = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert result["descent"]["stopped"] == "floor" and result["descent"]["leader"] == "corner"
+    assert result["descent"]["lowest_q"] >= 0.75 * result["window"]["q_max"]
+
+
+def test_a_spent_time_budget_says_so(flange_family, tmp_path):
+    result = _run(flange_family, tmp_path / "r", ["quality.descent_seconds=0"])
+    assert result["descent"]["stopped"] == "time budget" and not result["common"]
+    assert any("quality.descent_seconds = 0" in w and "raise it to look further" in w for w in result["warnings"])
+
+
+# --- the compatible pass -------------------------------------------------------------
+
+def _brute_best(points, normals, keys, u, v_hi, per_slot, spacing, height):
+    """Every valid triple with measure <= v_hi whose sorted sides fall in a cell of keys,
+    the per_slot highest per cell and polar class, straight from numpy."""
+    slots = {}
+    for i, j, k in itertools.combinations(range(len(points)), 3):
+        v = kernels.sample_pass(points, np.array([[i, j, k]]), spacing, height, 1)[0]
+        if v < 0 or v > v_hi:
+            continue
+        p = points[[i, j, k]]
+        s = np.sort([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
+        b = np.floor(np.log(s) / u).astype(np.int64)
+        key = kernels.cell_key(b[0], b[1], b[2])
+        at = np.searchsorted(keys, key)
+        if at >= len(keys) or keys[at] != key:
+            continue
+        e = np.cross(p[1] - p[0], p[2] - p[0])
+        e /= np.linalg.norm(e)
+        polar = np.degrees(np.arccos(np.minimum(np.abs(normals[[i, j, k]] @ e), 1.0)))
+        cls = np.sort(np.minimum((polar // kernels.POLAR_BIN).astype(int), 2))
+        slot = (at, kernels.POLAR_CODE[cls[0] * 9 + cls[1] * 3 + cls[2]])
+        slots.setdefault(slot, []).append(v)
+    return {s: sorted(v, reverse=True)[:per_slot] for s, v in slots.items()}
+
+
+def test_compatible_best_equals_brute_force():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 200, size=(60, 3))
+    points = points[np.argsort(points[:, 0])]
+    normals = rng.normal(size=(60, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    u = math.log(1.05 / 0.95) / 4
+    leader = points[np.stack([rng.choice(60, size=3, replace=False) for _ in range(30)])]
+    sides = np.sort(np.stack([np.linalg.norm(leader[:, 1] - leader[:, 2], axis=1),
+                              np.linalg.norm(leader[:, 0] - leader[:, 2], axis=1),
+                              np.linalg.norm(leader[:, 0] - leader[:, 1], axis=1)], axis=1), axis=1)
+    keys = descent.cells(sides, 0.05, u)
+    lo, hi = descent.side_range(keys, u)
+    for per_slot in (1, 3):
+        values, triples, found = kernels.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u, keys,
+                                                         kernels.POLAR_CODE, per_slot, 4)
+        got = {}
+        v = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
+        for slot in range(v.shape[0]):
+            best = sorted(v[slot][np.isfinite(v[slot])], reverse=True)[:per_slot]
+            if best:
+                got[(slot // kernels.POLAR_CODES, slot % kernels.POLAR_CODES)] = best
+        want = _brute_best(points, normals, keys, u, 1e9, per_slot, 5.0, 0.05)
+        assert got.keys() == want.keys()
+        for s in want:
+            assert np.allclose(got[s], want[s], rtol=1e-12)
+        assert found.sum() >= sum(len(x) for x in want.values())
+
+
+def test_a_match_lies_in_the_cells_of_its_reference():
+    """Whatever the labelling, a grasp whose sides are within tol of a reference's has its
+    sorted sides in a cell the reference's match range reaches (so the descent loses no
+    match to the cells)."""
+    rng = np.random.default_rng(5)
+    tol, u = 0.05, math.log(1.05 / 0.95) / 4
+    for _ in range(2000):
+        ref = np.sort(rng.uniform(20, 500, 3))
+        other = ref * (1 + rng.uniform(-tol, tol, 3) * (1 - 1e-12))
+        other = other[rng.permutation(3)]      # any labelling
+        keys = descent.cells(ref[None, :], tol, u)
+        s = np.sort(other)
+        b = np.floor(np.log(s) / u).astype(np.int64)
+        assert kernels.cell_key(b[0], b[1], b[2]) in set(keys.tolist())
+
+
+def test_a_descent_killed_mid_level_is_picked_up(descended, flange_family, tmp_path):
+    """A run killed after a descent level wrote its candidates reruns the matches stage
+    without the stale level files and ends with the same design."""
+    _, want = descended
+    out = tmp_path / "r"
+    env = {**__import__("os").environ, "SMCOG_DIE_AT": "matches:descent level 1"}
+    args = [sys.executable, "-m", "pipeline", "run", str(flange_family), "--out", str(out), "--quiet",
+            "--config", str(ROOT / "configs" / "default.toml")] + [a for b in BASE for a in ("--set", b)]
+    killed = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert killed.returncode == -9
+    assert list(out.glob("candidates/*/level-1.parquet"))
+    again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    got = json.loads((out / "run.json").read_text())
+    assert got["candidates"] == want["candidates"] and got["descent"]["levels"][0]["candidates"] == \
+        want["descent"]["levels"][0]["candidates"]
+    a = json.loads((out / "design.json").read_text())["grasps"]
+    b = json.loads((descended[0] / "design.json").read_text())["grasps"]
+    assert a == b
