@@ -49,7 +49,8 @@ import pyarrow as pa
 from . import candidates, kernels, matches, quality, sql, store
 
 CELL_BATCH = 20000   # leader grasps whose cells are made at once (memory)
-CHUNKS = 8           # parallel items of the compatible pass (fixed: results do not depend on threads)
+CHUNKS = 4           # parallel items of the compatible pass (fixed: results do not depend on threads)
+CELLS_PER_PASS = 65536   # cells one compatible pass keeps its best for (memory: about 3 kB each)
 
 
 @dataclass
@@ -172,26 +173,32 @@ class Descent:
         order = np.lexsort((np.arange(len(values)), -values))
         return triples[order], values[order]
 
-    def _compatible(self, name, keys, side_lo, side_hi):
+    def _compatible(self, name, keys):
         """Part ``name``'s new candidates: the best ``descent_per_cell`` compatible grasps
         per cell and polar class, less those already in its window. Returns band-row
         triples (c, 3) int64, values (c,), how many compatible grasps it found and how
         many of them the cells kept."""
         w = self.parts[name]
         m = int(self.cfg["quality"]["descent_per_cell"])
-        values, triples, found = kernels.compatible_best(
-            w.points, self.normals[name], self.spacing, self.height, self.measure, self.summary.v_hi,
-            side_lo, side_hi, self.u, keys, kernels.POLAR_CODE, m, CHUNKS)
-        # the best m of each slot over the chunks (ties: the earlier chunk, then rank)
-        values = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
-        triples = triples.transpose(1, 0, 2, 3).reshape(triples.shape[1], -1, 3)
-        best = np.argsort(-values, axis=1, kind="stable")[:, :m]
-        values = np.take_along_axis(values, best, axis=1).ravel()
-        triples = np.take_along_axis(triples, best[:, :, None], axis=1).reshape(-1, 3)
+        all_values, all_triples, found = [], [], 0
+        for lo in range(0, len(keys), CELLS_PER_PASS):
+            part_keys = keys[lo:lo + CELLS_PER_PASS]
+            values, triples, n = kernels.compatible_best(
+                w.points, self.normals[name], self.spacing, self.height, self.measure, self.summary.v_hi,
+                *side_range(part_keys, self.u), self.u, part_keys, kernels.POLAR_CODE, m, CHUNKS)
+            found += int(n.sum())
+            # the best m of each slot over the chunks (ties: the earlier chunk, then rank)
+            values = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
+            triples = triples.transpose(1, 0, 2, 3).reshape(triples.shape[1], -1, 3)
+            best = np.argsort(-values, axis=1, kind="stable")[:, :m]
+            all_values.append(np.take_along_axis(values, best, axis=1).ravel())
+            all_triples.append(np.take_along_axis(triples, best[:, :, None], axis=1).reshape(-1, 3))
+        values = np.concatenate(all_values) if all_values else np.empty(0)
+        triples = np.concatenate(all_triples) if all_triples else np.empty((0, 3), np.int32)
         kept = np.isfinite(values)
         values, triples = values[kept], triples[kept]
         keep = ~quality.in_window(values, self.summary, name)
-        return w.order[triples[keep]].astype(np.int64), values[keep], int(found.sum()), int(kept.sum())
+        return w.order[triples[keep]].astype(np.int64), values[keep], found, int(kept.sum())
 
     def level(self, k, out):
         """Find level ``k``'s candidates and write them; returns its :class:`Level`, or why
@@ -211,13 +218,12 @@ class Descent:
         keys = keys[~np.isin(keys, self.taken, assume_unique=True)]
         self.taken = np.union1d(self.taken, keys)
         lvl.cells = len(keys)
-        side_lo, side_hi = side_range(keys, self.u)
         new = {self.leader: (w.order[triples].astype(np.int64), values)}
         lvl.compatible[self.leader] = len(values)
         lvl.thinned[self.leader] = 0
         for name in self.parts:
             if name != self.leader:
-                tri, val, found, kept = self._compatible(name, keys, side_lo, side_hi)
+                tri, val, found, kept = self._compatible(name, keys)
                 new[name] = (tri, val)
                 lvl.compatible[name] = found
                 lvl.thinned[name] = found - kept
