@@ -51,6 +51,7 @@ from . import candidates, kernels, matches, quality, sql, store
 CELL_BATCH = 20000   # leader grasps whose cells are made at once (memory)
 CHUNKS = 4           # parallel items of the compatible pass (fixed: results do not depend on threads)
 CELLS_PER_PASS = 65536   # cells one compatible pass keeps its best for (memory: about 3 kB each)
+TABLE_LIMIT = 1 << 25    # entries of a pass's dense cell lookup (int32: 128 MiB)
 
 
 @dataclass
@@ -68,6 +69,7 @@ class Level:
     cells: int = 0
     seconds: float = 0.0
     join_seconds: float = 0.0
+    searched: str = "all"   # the leader's new grasps searched: all, or (cover mode) the contenders
     common: bool = False
 
 
@@ -181,11 +183,19 @@ class Descent:
         w = self.parts[name]
         m = int(self.cfg["quality"]["descent_per_cell"])
         all_values, all_triples, found = [], [], 0
-        for lo in range(0, len(keys), CELLS_PER_PASS):
-            part_keys = keys[lo:lo + CELLS_PER_PASS]
+        lo = 0
+        while lo < len(keys):
+            size = CELLS_PER_PASS
+            while True:   # a batch of cells whose dense lookup stays small
+                part_keys = keys[lo:lo + size]
+                table, origin = kernels.cell_table(part_keys)
+                if table.size <= TABLE_LIMIT or size == 1:
+                    break
+                size //= 2
+            lo += len(part_keys)
             values, triples, n = kernels.compatible_best(
                 w.points, self.normals[name], self.spacing, self.height, self.measure, self.summary.v_hi,
-                *side_range(part_keys, self.u), self.u, part_keys, kernels.POLAR_CODE, m, CHUNKS)
+                *side_range(part_keys, self.u), self.u, table, origin, kernels.POLAR_CODE, m, CHUNKS)
             found += int(n.sum())
             # the best m of each slot over the chunks (ties: the earlier chunk, then rank)
             values = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
@@ -296,11 +306,13 @@ def run(ctx):
         # the leader's new grasps against every candidate kept, then its earlier levels'
         # grasps against the new candidates (the others' new candidates are members only:
         # they were chosen as the leader's possible matches)
-        matches.join_levels(con, cfg, d.leader, refs=(k, k), members=(0, k), log=log)
+        stats = matches.join_levels(con, cfg, d.leader, refs=(k, k), members=(0, k), mode=cfg["matches"]["mode"],
+                                    log=log)
+        lvl.searched = stats["searched"]
         _merge(con)
         matches.drop_work_tables(con)
         if k > 1:
-            matches.join_levels(con, cfg, d.leader, refs=(1, k - 1), members=(k, k), log=log)
+            matches.join_levels(con, cfg, d.leader, refs=(1, k - 1), members=(k, k), mode="full", log=log)
             _merge(con)
             matches.drop_work_tables(con)
             _best(con)

@@ -464,33 +464,66 @@ def cell_key(b0, b1, b2):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _cell_of(a, b, c, u, keys):
-    """Row in ``keys`` (sorted) of the cell holding squared sides ``a, b, c`` (any
-    order), -1 when it is not there."""
+def _cell_of(a, b, c, u, table, origin):
+    """Row of the cell holding squared sides ``a, b, c`` (any order) in the dense cell
+    ``table`` (its bins start at ``origin``, see :func:`cell_table`), -1 when none."""
     lo = min(a, min(b, c))
     hi = max(a, max(b, c))
     mid = a + b + c - lo - hi
     # ln(sqrt(s2)) / u = 0.5 ln(s2) / u
-    b0 = np.int64(np.floor(0.5 * np.log(lo) / u))
-    b1 = np.int64(np.floor(0.5 * np.log(mid) / u))
-    b2 = np.int64(np.floor(0.5 * np.log(hi) / u))
-    key = cell_key(b0, b1, b2)
-    at = np.searchsorted(keys, key)
-    if at < keys.shape[0] and keys[at] == key:
-        return at
-    return -1
+    b0 = np.int64(np.floor(0.5 * np.log(lo) / u)) - origin[0]
+    b1 = np.int64(np.floor(0.5 * np.log(mid) / u)) - origin[1]
+    b2 = np.int64(np.floor(0.5 * np.log(hi) / u)) - origin[2]
+    if (b0 < 0 or b1 < 0 or b2 < 0 or b0 >= table.shape[0] or b1 >= table.shape[1]
+            or b2 >= table.shape[2]):
+        return -1
+    return table[b0, b1, b2]
+
+
+def cell_table(keys):
+    """The dense lookup of sorted cell ``keys``: ``table[b0, b1, b2]`` (bins less
+    ``origin``) is the row of that cell in ``keys``, -1 for a cell not there.
+
+    Returns
+    -------
+    table : (n0, n1, n2) int32
+    origin : (3,) int64
+    """
+    mask = (1 << CELL_BITS) - 1
+    bins = np.stack([(keys >> (2 * CELL_BITS)) - CELL_OFFSET, ((keys >> CELL_BITS) & mask) - CELL_OFFSET,
+                     (keys & mask) - CELL_OFFSET], axis=1).astype(np.int64)
+    if len(keys) == 0:
+        return np.full((1, 1, 1), -1, dtype=np.int32), np.zeros(3, dtype=np.int64)
+    origin = bins.min(axis=0)
+    shape = bins.max(axis=0) - origin + 1
+    table = np.full(tuple(shape), -1, dtype=np.int32)
+    b = bins - origin
+    table[b[:, 0], b[:, 1], b[:, 2]] = np.arange(len(keys), dtype=np.int32)
+    return table, origin
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _polar(ex, ey, ez, nx, ny, nz, k):
-    """Angle (deg, 0..90) between contact k's clamp axis and the unit grasp-plane normal e."""
-    c = abs(ex * nx[k] + ey * ny[k] + ez * nz[k])
-    return np.degrees(np.arccos(min(c, 1.0)))
+def _box_dist2(px, py, pz, lo, hi, r):
+    """Squared distance from point p to the box ``lo[r], hi[r]`` (0 inside)."""
+    dx = max(lo[r, 0] - px, 0.0, px - hi[r, 0])
+    dy = max(lo[r, 1] - py, 0.0, py - hi[r, 1])
+    dz = max(lo[r, 2] - pz, 0.0, pz - hi[r, 2])
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _box_far2(px, py, pz, lo, hi, r):
+    """Squared distance from point p to the farthest corner of the box ``lo[r], hi[r]``."""
+    dx = max(abs(px - lo[r, 0]), abs(px - hi[r, 0]))
+    dy = max(abs(py - lo[r, 1]), abs(py - hi[r, 1]))
+    dz = max(abs(pz - lo[r, 2]), abs(pz - hi[r, 2]))
+    return dx * dx + dy * dy + dz * dz
 
 
 # the sorted polar angles' class: each angle in 30-degree bins (0-30, 30-60, 60-90), the
 # ten sorted combinations numbered 0..9 (POLAR_CODE[b0 * 9 + b1 * 3 + b2], b0 <= b1 <= b2)
 POLAR_BIN = 30.0
+COS_30 = float(np.cos(np.radians(30.0)))
 POLAR_CODES = 10
 POLAR_CODE = np.full(27, -1, dtype=np.int64)
 _c = 0
@@ -502,6 +535,18 @@ for _b0 in range(3):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
+def _polar_bin(ex, ey, ez, nx, ny, nz, k):
+    """Contact k's polar class: 0, 1, 2 for an axis 0-30, 30-60, 60-90 deg from the unit
+    grasp-plane normal e (|cos| against cos 30 and cos 60: no arccos)."""
+    c = abs(ex * nx[k] + ey * ny[k] + ez * nz[k])
+    if c > COS_30:
+        return 0
+    if c > 0.5:
+        return 1
+    return 2
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
 def _polar_class(x, y, z, nx, ny, nz, i, j, k, codes):
     """The class (0..9) of triple (i, j, k)'s sorted polar angles (see :data:`POLAR_CODE`)."""
     ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
@@ -509,9 +554,9 @@ def _polar_class(x, y, z, nx, ny, nz, i, j, k, codes):
     ex, ey, ez = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
     norm = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-300)
     ex, ey, ez = ex / norm, ey / norm, ez / norm
-    b0 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, i) / POLAR_BIN), 2)
-    b1 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, j) / POLAR_BIN), 2)
-    b2 = min(np.int64(_polar(ex, ey, ez, nx, ny, nz, k) / POLAR_BIN), 2)
+    b0 = _polar_bin(ex, ey, ez, nx, ny, nz, i)
+    b1 = _polar_bin(ex, ey, ez, nx, ny, nz, j)
+    b2 = _polar_bin(ex, ey, ez, nx, ny, nz, k)
     lo = min(b0, min(b1, b2))
     hi = max(b0, max(b1, b2))
     mid = b0 + b1 + b2 - lo - hi
@@ -519,11 +564,11 @@ def _polar_class(x, y, z, nx, ny, nz, i, j, k, codes):
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
-def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_lo, side_hi, u, keys,
-                    codes, per_slot, chunks):
+def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_lo, side_hi, u, table,
+                    origin, codes, per_slot, chunks):
     """The ``per_slot`` highest-measure valid triples with measure ``<= v_hi`` in every
-    slot: a cell of ``keys`` (sorted int64 of sorted-side bins, see :func:`cell_key`)
-    times the class of the triple's sorted polar angles (each clamp axis against the grasp
+    slot: a cell of ``table`` (the dense lookup of the cells' sorted-side bins, see
+    :func:`cell_table`) times the class of the triple's sorted polar angles (each clamp axis against the grasp
     plane's normal, see :func:`_polar_class`). Only sides in ``[side_lo, side_hi]`` can
     reach a cell. The rows run in ``chunks`` parallel items, each keeping its own best
     per slot (insertion into a descending list; ties: the first found), so the result
@@ -544,7 +589,7 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     nx = np.ascontiguousarray(normals[:, 0])
     ny = np.ascontiguousarray(normals[:, 1])
     nz = np.ascontiguousarray(normals[:, 2])
-    slots = keys.shape[0] * POLAR_CODES
+    slots = (table.max() + 1) * POLAR_CODES
     values = np.full((chunks, slots, per_slot), -np.inf)
     triples = np.zeros((chunks, slots, per_slot, 3), dtype=np.int32)
     found = np.zeros(chunks, dtype=np.int64)
@@ -553,6 +598,8 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     lo2 = side_lo * side_lo * (1.0 - SLACK)
     hi2 = side_hi * side_hi * (1.0 + SLACK)
     sorted_x = _is_sorted(x)
+    blo, bhi = _block_boxes(x, y, z)
+    nb = blo.shape[0]
     pairs = (n + 1) // 2
     for c in prange(chunks):
         for t in range(c * pairs // chunks, (c + 1) * pairs // chunks):
@@ -567,38 +614,45 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                     a = ax + ay + az
                     if a < spacing2 or a < lo2 or a > hi2:
                         continue
-                    for k in range(j + 1, n):
-                        if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > hi2:
+                    for kb in range((j + 1) // BLOCK, nb):
+                        k0 = max(j + 1, kb * BLOCK)
+                        if sorted_x and (x[k0] - x[i]) * (x[k0] - x[i]) > hi2:
                             break
-                        dx = x[i] - x[k]
-                        dy = y[i] - y[k]
-                        dz = z[i] - z[k]
-                        b = dx * dx + dy * dy + dz * dz
-                        dx = x[j] - x[k]
-                        dy = y[j] - y[k]
-                        dz = z[j] - z[k]
-                        cc = dx * dx + dy * dy + dz * dz
-                        if b < lo2 or b > hi2 or cc < lo2 or cc > hi2:
+                        # every k of the block is too far from i or from j, or too near i (its box)
+                        if (_box_dist2(x[i], y[i], z[i], blo, bhi, kb) > hi2
+                                or _box_dist2(x[j], y[j], z[j], blo, bhi, kb) > hi2
+                                or _box_far2(x[i], y[i], z[i], blo, bhi, kb) < lo2):
                             continue
-                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                        if v < 0.0 or v > v_hi:
-                            continue
-                        at = _cell_of(a, b, cc, u, keys)
-                        if at < 0:
-                            continue
-                        found[c] += 1
-                        s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
-                        if v <= values[c, s, per_slot - 1]:
-                            continue
-                        r = per_slot - 1
-                        while r > 0 and values[c, s, r - 1] < v:
-                            values[c, s, r] = values[c, s, r - 1]
-                            triples[c, s, r, 0] = triples[c, s, r - 1, 0]
-                            triples[c, s, r, 1] = triples[c, s, r - 1, 1]
-                            triples[c, s, r, 2] = triples[c, s, r - 1, 2]
-                            r -= 1
-                        values[c, s, r] = v
-                        triples[c, s, r, 0] = i
-                        triples[c, s, r, 1] = j
-                        triples[c, s, r, 2] = k
+                        for k in range(k0, min(n, kb * BLOCK + BLOCK)):
+                            dx = x[i] - x[k]
+                            dy = y[i] - y[k]
+                            dz = z[i] - z[k]
+                            b = dx * dx + dy * dy + dz * dz
+                            dx = x[j] - x[k]
+                            dy = y[j] - y[k]
+                            dz = z[j] - z[k]
+                            cc = dx * dx + dy * dy + dz * dz
+                            if b < lo2 or b > hi2 or cc < lo2 or cc > hi2:
+                                continue
+                            v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                            if v < 0.0 or v > v_hi:
+                                continue
+                            at = _cell_of(a, b, cc, u, table, origin)
+                            if at < 0:
+                                continue
+                            found[c] += 1
+                            s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
+                            if v <= values[c, s, per_slot - 1]:
+                                continue
+                            r = per_slot - 1
+                            while r > 0 and values[c, s, r - 1] < v:
+                                values[c, s, r] = values[c, s, r - 1]
+                                triples[c, s, r, 0] = triples[c, s, r - 1, 0]
+                                triples[c, s, r, 1] = triples[c, s, r - 1, 1]
+                                triples[c, s, r, 2] = triples[c, s, r - 1, 2]
+                                r -= 1
+                            values[c, s, r] = v
+                            triples[c, s, r, 0] = i
+                            triples[c, s, r, 1] = j
+                            triples[c, s, r, 2] = k
     return values, triples, found

@@ -179,21 +179,27 @@ def join(con, features_glob, cfg, log=print):
     return stats
 
 
-def join_levels(con, cfg, part, refs, members, log=print):
-    """Every candidate of ``part`` in levels ``refs`` (lo, hi) against the members of
+def join_levels(con, cfg, part, refs, members, mode, log=print):
+    """The candidates of ``part`` in levels ``refs`` (lo, hi) against the members of
     levels ``members`` (lo, hi) of view ``features``: each grasp's best match among those
     members in every other part, in table ``matches`` (see :mod:`pipeline.descent`).
+    ``mode`` as ``matches.mode``: ``cover`` searches the grasps that can beat the best
+    common grasp (all of them when none is common), ``full`` every grasp.
 
     Returns
     -------
-    dict : the search's statistics
+    dict : ``searched`` ("all" or "contenders") and the searches' statistics
     """
     p = _params(cfg)
     sql.materialise(con, "member_features", "match/descent_members", {"lo": members[0], "hi": members[1]})
     sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
     _prepare(con, p, log)
-    con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
-    stats = search(con, p, log, f"{part}, levels {refs[0]}-{refs[1]}, against levels {members[0]}-{members[1]}")
+    if mode == "cover":
+        stats = _cover_mode(con, p, log)
+    else:
+        con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
+        stats = {"searches": [search(con, p, log, f"{part}, levels {refs[0]}-{refs[1]}, against levels "
+                                                  f"{members[0]}-{members[1]}")], "searched": "all"}
     sql.materialise(con, "matches", "match/17_matches")
     return stats
 
@@ -218,7 +224,7 @@ def _cover_mode(con, p, log):
     """Search grasps in descending upper bound of their worst-part q until no unsearched
     grasp can beat the best common grasp found; with none common, search every grasp."""
     t = time.perf_counter()
-    parts = con.execute("select count(distinct part) from refs").fetchall()[0][0]
+    parts = con.execute("select count(distinct part) from members").fetchall()[0][0]
     sql.materialise(con, "bounds", "match/07_bounds",
                     {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"]})
     n_worst = sql.materialise(con, "worst", "match/08_worst", {"others": parts - 1})

@@ -276,6 +276,8 @@ def _matches(ctx):
     if ctx.cfg["quality"]["descent"] and not _common_in_window(con, len(ctx.names)):
         ctx.descent = descent.run(ctx)
         sql.view_parquet(con, "candidates", store.glob(ctx.out / "candidates"))
+        if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
+            ctx.join["searched"] = "contenders"
     store.write_table(descent.table(ctx.descent), ctx.out / "descent.parquet")
     store.write_table(con.table("matches").arrow(), ctx.out / "matches.parquet")
     con.execute("drop table matches").fetchall()

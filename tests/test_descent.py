@@ -83,17 +83,20 @@ def test_the_descent_is_recorded(descended):
 def test_levels_split_or_whole_give_the_same_design(flange_family, tmp_path):
     """Small levels (several) and one level over the same Q range of the leader: the same
     candidates, so the same best common grasp."""
-    split = _run(flange_family, tmp_path / "split", ["quality.descent_beta=40000"])
+    split = _run(flange_family, tmp_path / "split", ["quality.descent_beta=40000", "matches.mode=full"])
     assert len(split["descent"]["levels"]) >= 3
     floor = float(np.nextafter(split["descent"]["lowest_q"] / split["window"]["q_max"], 0.0))
-    one = _run(flange_family, tmp_path / "one", ["quality.descent_beta=2000000", f"quality.q_floor={floor!r}"])
+    whole = ["quality.descent_beta=2000000", f"quality.q_floor={floor!r}"]
+    one = _run(flange_family, tmp_path / "one", whole + ["matches.mode=full"])
     assert len(one["descent"]["levels"]) == 1
     assert one["descent"]["lowest_q"] == split["descent"]["lowest_q"]
     assert one["candidates"] == split["candidates"]
-    a = json.loads((tmp_path / "split" / "design.json").read_text())["grasps"][0]
-    b = json.loads((tmp_path / "one" / "design.json").read_text())["grasps"][0]
-    assert a["worst_q"] == b["worst_q"]
-    assert split["grasps_common_to_all"] == one["grasps_common_to_all"]
+    assert split["grasps_common_to_all"] == one["grasps_common_to_all"] > 0
+    # and the join's cover mode (the threshold algorithm) gives the same best grasp
+    cover = _run(flange_family, tmp_path / "cover", whole)
+    worst = [json.loads((tmp_path / r / "design.json").read_text())["grasps"][0]["worst_q"]
+             for r in ("split", "one", "cover")]
+    assert worst[0] == worst[1] == worst[2]
 
 
 def _corner(path, side=100.0, pitch=20.0):
@@ -179,8 +182,8 @@ def test_compatible_best_equals_brute_force():
     keys = descent.cells(sides, 0.05, u)
     lo, hi = descent.side_range(keys, u)
     for per_slot in (1, 3):
-        values, triples, found = kernels.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u, keys,
-                                                         kernels.POLAR_CODE, per_slot, 4)
+        values, triples, found = kernels.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u,
+                                                         *kernels.cell_table(keys), kernels.POLAR_CODE, per_slot, 4)
         got = {}
         v = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
         for slot in range(v.shape[0]):
