@@ -16,13 +16,14 @@ the window; ties by name):
   leader grasp reaches. Any grasp that matches a leader grasp under some labelling has
   its sorted sides in that range (matching intervals are monotone). A dense part has
   far more of them than any join needs (neighbouring band triangles make near-identical
-  grasps: on openamr the Center bracket has 6.6e7 for 12,500 Motor-bracket grasps), so
+  grasps: on openamr the Center bracket has 3.0e8 for the Motor bracket's first 200,000), so
   each cell keeps the ``quality.descent_per_cell`` best by Q of each class of sorted
   polar angles (every clamp axis against the grasp plane, 30-degree classes), found in
   one pass (:func:`pipeline.kernels.compatible_best`). A cell is searched once, at the
   first level that reaches it, so its candidates do not depend on how the levels split;
 * the leader's new grasps are joined against every candidate kept, the window's and
-  every level's, and its earlier levels' grasps against the new candidates
+  every level's (in ``matches.mode``: ``cover`` stops once no grasp left can beat the
+  best common one), and its earlier levels' grasps against the new candidates
   (:func:`pipeline.matches.join_levels`); the other parts' new candidates are members of
   the joins, not references (they were chosen as the leader's possible matches). Nothing
   is joined twice: the window's join and the earlier levels' stand. The searched grasps

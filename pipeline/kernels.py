@@ -14,6 +14,10 @@ third contact ``k`` once ``i, j`` are fixed):
    counted range) and whose value is ``<= v_hi`` into each row's own slice (count,
    prefix-sum, fill).
 
+A fourth pass, :func:`compatible_best`, serves the descent below the window
+(:mod:`pipeline.descent`): it keeps, per cell of sorted-side bins and class of polar
+angles, the best few valid triples (per parallel item: its own list, then merged).
+
 A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
 near-collinear: the height onto its longest side is ``>= height_ratio`` times that
 side. Both tests use squared side lengths only.
