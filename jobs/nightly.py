@@ -10,7 +10,8 @@ in seconds; a new or changed part recomputes what depends on it (its mesh and ba
 then the window, the candidates, the join and the cover, which depend on every part),
 while CAD meshes of unchanged parts are read from the cache. A family that fails is
 recorded with its error and the others still run. Writes OUT/nightly.parquet and
-OUT/nightly.json (one row per family: parts, status, grasps, common, seconds, error)
+OUT/nightly.json (one row per family: parts, status, grasps, common, how far the search
+went below the window, seconds, error)
 and exits 1 if any family failed, else 0.
 """
 import argparse
@@ -36,15 +37,26 @@ def families(root):
                   and any(f.suffix.lower() in parts.PART_SUFFIXES for f in d.iterdir() if f.is_file()))
 
 
+def search_depth(d):
+    """How far the search went: ``window`` (the window held the answer), ``window only``
+    (the descent is off), or ``descent: <why it stopped>, N levels, down to Q = x``."""
+    if not d.get("enabled", True):
+        return "window only"
+    if not d.get("ran"):
+        return "window"
+    return f"descent: {d['stopped']}, {len(d['levels'])} levels, down to Q = {d['lowest_q']:.4g}"
+
+
 def run_family(folder, out, cfg, log):
     t = time.perf_counter()
     row = {"family": folder.name, "parts": 0, "status": "failed", "grasps": 0, "common": False,
-           "seconds": 0.0, "error": None, "out": str(out)}
+           "search": None, "seconds": 0.0, "error": None, "out": str(out)}
     try:
         row["parts"] = len(parts.discover(folder))
         result = run.run(folder, out, cfg, log=lambda m: log(f"{folder.name}: {m}"))
         row["grasps"] = result["grasps"]
         row["common"] = bool(result["common"])
+        row["search"] = search_depth(result.get("descent") or {})
         if result.get("unchanged"):
             row["status"] = "unchanged"
         elif result["grasps"]:
@@ -87,14 +99,15 @@ def main(argv=None):
         rows.append(run_family(folder, out / store.part_dir(folder.name)[5:], cfg, log))
         r = rows[-1]
         print(f"{r['family']}: {r['status']}, {r['parts']} parts, {r['grasps']} grasps, "
-              f"{r['seconds']:.1f} s" + (f" ({r['error']})" if r["error"] else ""), flush=True)
-    table = {k: [r[k] for r in rows] for k in ("family", "parts", "status", "grasps", "common",
+              + (f"{r['search']}, " if r["search"] else "")
+              + f"{r['seconds']:.1f} s" + (f" ({r['error']})" if r["error"] else ""), flush=True)
+    table = {k: [r[k] for r in rows] for k in ("family", "parts", "status", "grasps", "common", "search",
                                                "seconds", "error", "out")}
     import pyarrow as pa
 
     store.write_table(pa.table(table, schema=pa.schema([
         ("family", pa.string()), ("parts", pa.int64()), ("status", pa.string()), ("grasps", pa.int64()),
-        ("common", pa.bool_()), ("seconds", pa.float64()), ("error", pa.string()), ("out", pa.string())])),
+        ("common", pa.bool_()), ("search", pa.string()), ("seconds", pa.float64()), ("error", pa.string()), ("out", pa.string())])),
         out / "nightly.parquet")
     store.write_text(json.dumps(rows, indent=2), out / "nightly.json")
     failed = [r["family"] for r in rows if r["status"] == "failed"]

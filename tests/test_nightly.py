@@ -30,6 +30,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
     assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 1
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert rows["plates"]["status"] == "designed" and rows["plates"]["grasps"] == 1
+    assert rows["plates"]["search"] == "window"        # the window held a common grasp
     assert rows["broken"]["status"] == "failed" and "cracked.stl" in rows["broken"]["error"]
 
     # nothing changed: the family is read back, no stage output is rewritten
@@ -49,6 +50,12 @@ def test_nightly_incremental_and_isolated(tmp_path):
     run.run(root / "plates", tmp_path / "fresh", cfg, log=lambda m: None)
     assert _design(out / "plates") == _design(tmp_path / "fresh")
     assert sorted(_design(out / "plates")[0][0]) == sorted(examples.SHAPES)
+
+
+def test_search_depth_says_how_far_the_search_went():
+    assert nightly.search_depth({"enabled": False, "ran": False}) == "window only"
+    assert nightly.search_depth({"enabled": True, "ran": True, "stopped": "floor", "levels": [{}, {}],
+                                 "lowest_q": 0.25}) == "descent: floor, 2 levels, down to Q = 0.25"
 
 
 def test_make_nightly_needs_root():
