@@ -593,8 +593,12 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     nx = np.ascontiguousarray(normals[:, 0])
     ny = np.ascontiguousarray(normals[:, 1])
     nz = np.ascontiguousarray(normals[:, 2])
-    slots = (table.max() + 1) * POLAR_CODES
+    cells = table.max() + 1
+    slots = cells * POLAR_CODES
     values = np.full((chunks, slots, per_slot), -np.inf)
+    # per chunk and cell the lowest value its classes keep: a triple at or below it
+    # cannot enter, whatever its class (no polar angles computed)
+    floor = np.full((chunks, cells), -np.inf)
     triples = np.zeros((chunks, slots, per_slot, 3), dtype=np.int32)
     found = np.zeros(chunks, dtype=np.int64)
     spacing2 = spacing * spacing
@@ -645,6 +649,8 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                             if at < 0:
                                 continue
                             found[c] += 1
+                            if v <= floor[c, at]:
+                                continue
                             s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
                             if v <= values[c, s, per_slot - 1]:
                                 continue
@@ -659,4 +665,8 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                             triples[c, s, r, 0] = i
                             triples[c, s, r, 1] = j
                             triples[c, s, r, 2] = k
+                            lowest = np.inf
+                            for q in range(at * POLAR_CODES, at * POLAR_CODES + POLAR_CODES):
+                                lowest = min(lowest, values[c, q, per_slot - 1])
+                            floor[c, at] = lowest
     return values, triples, found
