@@ -51,13 +51,9 @@ def describe(result, out):
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
     d = result.get("descent") or {}
     if d.get("ran"):
-        lvl = d["levels"]
-        how = {"common": "a grasp common to all parts found",
-               "floor": f"none common down to the floor (Q = {d['floor_q']:.4g})",
-               "time budget": "stopped by quality.descent_seconds",
-               "size budget": "stopped by quality.descent_candidates"}[d["stopped"]]
-        lines.append(f"  descent below the window: {len(lvl)} levels led by {d['leader']}, down to "
-                     f"Q = {d['lowest_q']:.4g}; {how}")
+        from . import descent
+        lines.append(f"  descent below the window: {len(d['levels'])} levels led by {d['leader']}, down to "
+                     f"Q = {d['lowest_q']:.4g}; {descent.verdict(d)}")
     w = result["window"]
     lines.append(f"  window Q_min = {w['q_min']:.4f}, Q_max = {w['q_max']:.4f}; "
                  f"candidates {sum(result['candidates'].values()):,}; "

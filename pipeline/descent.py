@@ -108,9 +108,7 @@ def cells(sides, tol, u):
         mask = ok[0][:, :, None, None] & ok[1][:, None, :, None] & ok[2][:, None, None, :]
         # a sorted triple has b0 <= b1 <= b2: cells out of that order hold nothing
         mask &= (b0 <= b1) & (b1 <= b2)
-        off = kernels.CELL_OFFSET
-        key = (((b0 + off) << (2 * kernels.CELL_BITS)) | ((b1 + off) << kernels.CELL_BITS) | (b2 + off))
-        keys_all.append(np.unique(key[mask]))
+        keys_all.append(np.unique(kernels.cell_key(b0[mask], b1[mask], b2[mask])))
     return np.unique(np.concatenate(keys_all))
 
 
@@ -119,18 +117,16 @@ def side_range(keys, u):
     compatible pass may skip pairs outside it without changing what a cell holds."""
     if len(keys) == 0:
         return 1.0, 0.0
-    mask = (1 << kernels.CELL_BITS) - 1
-    first = (keys >> (2 * kernels.CELL_BITS)) - kernels.CELL_OFFSET
-    last = (keys & mask) - kernels.CELL_OFFSET
-    return float(np.exp(first.min() * u)), float(np.exp((last.max() + 1) * u))
+    bins = kernels.cell_bins(keys)
+    return float(np.exp(bins[:, 0].min() * u)), float(np.exp((bins[:, 2].max() + 1) * u))
 
 
 class Descent:
     """The state of one descent: the parts' sorted points, the leader, the cells taken,
     the next candidate id per part, and the levels done."""
 
-    def __init__(self, bands, summary, cfg, con, names, log):
-        self.cfg, self.summary, self.log, self.con = cfg, summary, log, con
+    def __init__(self, bands, summary, cfg, con, names):
+        self.cfg, self.summary = cfg, summary
         q = cfg["quality"]
         self.beta = int(q["descent_beta"])
         self.v_floor = float(q["q_floor"]) * summary.v_top
@@ -170,7 +166,7 @@ class Descent:
         cfg = {**self.cfg, "quality": {**self.cfg["quality"], "beta": self.beta}}
         quality.count_window(w, cfg, self.v_below)
         quality.fill(w, cfg, self.v_below)
-        keep = (w.values >= max(w.v_min_part, self.v_floor)) & (w.values <= self.v_below)
+        keep = w.values >= max(w.v_min_part, self.v_floor)     # fill keeps v <= v_below
         triples, values = w.triples[keep], w.values[keep]
         w.triples = w.values = w.hist = None
         order = np.lexsort((np.arange(len(values)), -values))
@@ -273,11 +269,6 @@ def _best(con):
                 "match_view) = 1").fetchall()
 
 
-def _common(con, parts):
-    return con.execute("select count(*) from (select part, candidate from kept_matches group by all "
-                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0]
-
-
 def run(ctx):
     """Descend from the window, level by level (``ctx``: the run's context, with table
     ``matches`` of the window's join in its connection). Leaves the merged best matches
@@ -287,7 +278,7 @@ def run(ctx):
     t0 = time.perf_counter()
     con.execute("create or replace temp table kept_matches as select * from matches").fetchall()
     con.execute("drop table matches").fetchall()
-    d = Descent(ctx.bands, ctx.summary, cfg, con, ctx.names, log)
+    d = Descent(ctx.bands, ctx.summary, cfg, con, ctx.names)
     floor_q = float(q["q_floor"]) * ctx.summary.q_max
     log(f"matches: descent: no grasp of the window serves every part; led by {d.leader} (the fewest "
         f"candidates), down to Q = {floor_q:.6g} (quality.q_floor = {q['q_floor']} of Q_max)")
@@ -318,7 +309,7 @@ def run(ctx):
             matches.drop_work_tables(con)
             _best(con)
         lvl.join_seconds = time.perf_counter() - tj
-        lvl.common = _common(con, len(ctx.names)) > 0
+        lvl.common = matches.serves_all(con, "kept_matches", len(ctx.names))
         d.levels.append(lvl)
         store.kill_point(f"matches:descent level {k}")
         log(f"matches: descent level {k}: {d.leader} Q {lvl.q_hi:.6g} .. {lvl.q_lo:.6g}; new candidates "
@@ -343,6 +334,14 @@ def run(ctx):
                  + ("" if exact else f", searching the best quality.descent_per_cell = {q['descent_per_cell']} "
                     "compatible grasps per cell of each other part"))
     return record
+
+
+def verdict(record):
+    """What a descent that ran found, in a few words (the CLI and the report say it)."""
+    return {"common": "a grasp common to all parts found",
+            "floor": f"none common down to the floor (Q = {record['floor_q']:.4g})",
+            "time budget": "stopped by quality.descent_seconds before the floor",
+            "size budget": "stopped by quality.descent_candidates before the floor"}[record["stopped"]]
 
 
 def table(record):

@@ -34,26 +34,46 @@ def bend(x, y):
     return 4e-4 * (x - WIDTH / 2) ** 2 + 1e-4 * (y - HEIGHT / 2) ** 2
 
 
-def plate(inside, pitch=PITCH):
-    """Mesh of the grid cells whose centre is inside the outline (or a shared corner).
+def cell_faces(i, j, stride):
+    """The two triangles of each grid cell ``(i, j)`` of a vertex grid numbered
+    ``a * stride + b`` (``stride`` vertices per column).
+
+    Returns
+    -------
+    (2 c, 3) int64
+    """
+    v00, v10, v01, v11 = i * stride + j, (i + 1) * stride + j, i * stride + j + 1, (i + 1) * stride + j + 1
+    return np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
+
+
+def sheet(inside, width, height, pitch, lift):
+    """Mesh of the grid cells (``pitch`` mm) of a ``width`` x ``height`` rectangle whose
+    centre is inside the outline, lifted to ``z = lift(x, y)``.
 
     Returns
     -------
     vertices : (v, 3) float64
     faces : (f, 3) int64
     """
-    nx, ny = int(WIDTH / pitch), int(HEIGHT / pitch)
+    nx, ny = int(width / pitch), int(height / pitch)
     ci, cj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    cx, cy = (ci + 0.5) * pitch, (cj + 0.5) * pitch
-    keep = inside(cx, cy) | _shared(cx, cy)
-    i, j = ci[keep], cj[keep]
-    vid = lambda a, b: a * (ny + 1) + b
-    v00, v10, v01, v11 = vid(i, j), vid(i + 1, j), vid(i, j + 1), vid(i + 1, j + 1)
-    faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
+    keep = inside((ci + 0.5) * pitch, (cj + 0.5) * pitch)
+    faces = cell_faces(ci[keep], cj[keep], ny + 1)
     gx, gy = np.meshgrid(np.arange(nx + 1) * pitch, np.arange(ny + 1) * pitch, indexing="ij")
-    vertices = np.column_stack([gx.ravel(), gy.ravel(), bend(gx.ravel(), gy.ravel())])
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), lift(gx.ravel(), gy.ravel())])
     used, faces = np.unique(faces, return_inverse=True)
     return vertices[used], faces.reshape(-1, 3)
+
+
+def plate(inside, pitch=PITCH):
+    """Mesh of the bent grid cells whose centre is inside the outline or a shared corner.
+
+    Returns
+    -------
+    vertices : (v, 3) float64
+    faces : (f, 3) int64
+    """
+    return sheet(lambda x, y: inside(x, y) | _shared(x, y), WIDTH, HEIGHT, pitch, bend)
 
 
 def write_family(folder, names=None):
@@ -87,19 +107,6 @@ FLANGE_SHAPES = {
 }
 
 
-def _sheet(inside, width, height, pitch):
-    """Flat grid cells of ``pitch`` mm whose centre is inside the outline, in z = 0."""
-    nx, ny = int(width / pitch), int(height / pitch)
-    ci, cj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    keep = inside((ci + 0.5) * pitch, (cj + 0.5) * pitch)
-    i, j = ci[keep], cj[keep]
-    vid = lambda a, b: a * (ny + 1) + b
-    v00, v10, v01, v11 = vid(i, j), vid(i + 1, j), vid(i, j + 1), vid(i + 1, j + 1)
-    faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
-    gx, gy = np.meshgrid(np.arange(nx + 1) * pitch, np.arange(ny + 1) * pitch, indexing="ij")
-    return np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]), faces
-
-
 def flange_part(name, pitch=PITCH):
     """Mesh of one part of :data:`FLANGE_SHAPES` (the small one with its flange).
 
@@ -110,7 +117,7 @@ def flange_part(name, pitch=PITCH):
     """
     import trimesh
 
-    v, f = _sheet(FLANGE_SHAPES[name], 600.0, 500.0, pitch)
+    v, f = sheet(FLANGE_SHAPES[name], 600.0, 500.0, pitch, lambda x, y: np.zeros_like(x))
     mesh = trimesh.Trimesh(v, f, process=False)
     if name == "small_flange":
         # the flange: the strip x = SMALL_W, FLANGE_FROM <= y <= SMALL_H folded down to z = -depth
@@ -118,11 +125,8 @@ def flange_part(name, pitch=PITCH):
         zs = -np.arange(0.0, FLANGE_DEPTH + pitch / 2, pitch)
         gy, gz = np.meshgrid(ys, zs, indexing="ij")
         fv = np.column_stack([np.full(gy.size, SMALL_W), gy.ravel(), gz.ravel()])
-        nz = len(zs)
-        a, b = (g.ravel() for g in np.meshgrid(np.arange(len(ys) - 1), np.arange(nz - 1), indexing="ij"))
-        p00, p10, p01, p11 = a * nz + b, (a + 1) * nz + b, a * nz + b + 1, (a + 1) * nz + b + 1
-        ff = np.concatenate([np.stack([p00, p10, p11], 1), np.stack([p00, p11, p01], 1)])
-        mesh = trimesh.util.concatenate([mesh, trimesh.Trimesh(fv, ff, process=False)])
+        a, b = (g.ravel() for g in np.meshgrid(np.arange(len(ys) - 1), np.arange(len(zs) - 1), indexing="ij"))
+        mesh = trimesh.util.concatenate([mesh, trimesh.Trimesh(fv, cell_faces(a, b, len(zs)), process=False)])
         mesh.merge_vertices()
     mesh.remove_unreferenced_vertices()
     return np.asarray(mesh.vertices), np.asarray(mesh.faces)

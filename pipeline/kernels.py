@@ -460,11 +460,23 @@ CELL_OFFSET = 1 << 20
 CELL_BITS = 21
 
 
-@njit(cache=True, inline="always")
 def cell_key(b0, b1, b2):
-    """One int64 of the three sorted-side bins ``b0 <= b1 <= b2`` (each within +-2**20)."""
+    """One int64 of the three sorted-side bins ``b0 <= b1 <= b2`` (each within +-2**20;
+    int64 scalars or arrays)."""
     return (((b0 + CELL_OFFSET) << (2 * CELL_BITS)) | ((b1 + CELL_OFFSET) << CELL_BITS)
             | (b2 + CELL_OFFSET))
+
+
+def cell_bins(keys):
+    """The three bins of each cell key: the inverse of :func:`cell_key`.
+
+    Returns
+    -------
+    (m, 3) int64
+    """
+    mask = (1 << CELL_BITS) - 1
+    return np.stack([(keys >> (2 * CELL_BITS)) - CELL_OFFSET, ((keys >> CELL_BITS) & mask) - CELL_OFFSET,
+                     (keys & mask) - CELL_OFFSET], axis=1).astype(np.int64)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -493,9 +505,7 @@ def cell_table(keys):
     table : (n0, n1, n2) int32
     origin : (3,) int64
     """
-    mask = (1 << CELL_BITS) - 1
-    bins = np.stack([(keys >> (2 * CELL_BITS)) - CELL_OFFSET, ((keys >> CELL_BITS) & mask) - CELL_OFFSET,
-                     (keys & mask) - CELL_OFFSET], axis=1).astype(np.int64)
+    bins = cell_bins(keys)
     if len(keys) == 0:
         return np.full((1, 1, 1), -1, dtype=np.int32), np.zeros(3, dtype=np.int64)
     origin = bins.min(axis=0)
@@ -504,24 +514,6 @@ def cell_table(keys):
     b = bins - origin
     table[b[:, 0], b[:, 1], b[:, 2]] = np.arange(len(keys), dtype=np.int32)
     return table, origin
-
-
-@njit(cache=True, inline="always", fastmath=FASTMATH)
-def _box_dist2(px, py, pz, lo, hi, r):
-    """Squared distance from point p to the box ``lo[r], hi[r]`` (0 inside)."""
-    dx = max(lo[r, 0] - px, 0.0, px - hi[r, 0])
-    dy = max(lo[r, 1] - py, 0.0, py - hi[r, 1])
-    dz = max(lo[r, 2] - pz, 0.0, pz - hi[r, 2])
-    return dx * dx + dy * dy + dz * dz
-
-
-@njit(cache=True, inline="always", fastmath=FASTMATH)
-def _box_far2(px, py, pz, lo, hi, r):
-    """Squared distance from point p to the farthest corner of the box ``lo[r], hi[r]``."""
-    dx = max(abs(px - lo[r, 0]), abs(px - hi[r, 0]))
-    dy = max(abs(py - lo[r, 1]), abs(py - hi[r, 1]))
-    dz = max(abs(pz - lo[r, 2]), abs(pz - hi[r, 2]))
-    return dx * dx + dy * dy + dz * dz
 
 
 # the sorted polar angles' class: each angle in 30-degree bins (0-30, 30-60, 60-90), the
@@ -606,8 +598,6 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     lo2 = side_lo * side_lo * (1.0 - SLACK)
     hi2 = side_hi * side_hi * (1.0 + SLACK)
     sorted_x = _is_sorted(x)
-    blo, bhi = _block_boxes(x, y, z)
-    nb = blo.shape[0]
     pairs = (n + 1) // 2
     for c in prange(chunks):
         for t in range(c * pairs // chunks, (c + 1) * pairs // chunks):
@@ -622,51 +612,44 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                     a = ax + ay + az
                     if a < spacing2 or a < lo2 or a > hi2:
                         continue
-                    for kb in range((j + 1) // BLOCK, nb):
-                        k0 = max(j + 1, kb * BLOCK)
-                        if sorted_x and (x[k0] - x[i]) * (x[k0] - x[i]) > hi2:
+                    for k in range(j + 1, n):
+                        if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > hi2:
                             break
-                        # every k of the block is too far from i or from j, or too near i (its box)
-                        if (_box_dist2(x[i], y[i], z[i], blo, bhi, kb) > hi2
-                                or _box_dist2(x[j], y[j], z[j], blo, bhi, kb) > hi2
-                                or _box_far2(x[i], y[i], z[i], blo, bhi, kb) < lo2):
+                        dx = x[i] - x[k]
+                        dy = y[i] - y[k]
+                        dz = z[i] - z[k]
+                        b = dx * dx + dy * dy + dz * dz
+                        dx = x[j] - x[k]
+                        dy = y[j] - y[k]
+                        dz = z[j] - z[k]
+                        cc = dx * dx + dy * dy + dz * dz
+                        if b < lo2 or b > hi2 or cc < lo2 or cc > hi2:
                             continue
-                        for k in range(k0, min(n, kb * BLOCK + BLOCK)):
-                            dx = x[i] - x[k]
-                            dy = y[i] - y[k]
-                            dz = z[i] - z[k]
-                            b = dx * dx + dy * dy + dz * dz
-                            dx = x[j] - x[k]
-                            dy = y[j] - y[k]
-                            dz = z[j] - z[k]
-                            cc = dx * dx + dy * dy + dz * dz
-                            if b < lo2 or b > hi2 or cc < lo2 or cc > hi2:
-                                continue
-                            v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                            if v < 0.0 or v > v_hi:
-                                continue
-                            at = _cell_of(a, b, cc, u, table, origin)
-                            if at < 0:
-                                continue
-                            found[c] += 1
-                            if v <= floor[c, at]:
-                                continue
-                            s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
-                            if v <= values[c, s, per_slot - 1]:
-                                continue
-                            r = per_slot - 1
-                            while r > 0 and values[c, s, r - 1] < v:
-                                values[c, s, r] = values[c, s, r - 1]
-                                triples[c, s, r, 0] = triples[c, s, r - 1, 0]
-                                triples[c, s, r, 1] = triples[c, s, r - 1, 1]
-                                triples[c, s, r, 2] = triples[c, s, r - 1, 2]
-                                r -= 1
-                            values[c, s, r] = v
-                            triples[c, s, r, 0] = i
-                            triples[c, s, r, 1] = j
-                            triples[c, s, r, 2] = k
-                            lowest = np.inf
-                            for q in range(at * POLAR_CODES, at * POLAR_CODES + POLAR_CODES):
-                                lowest = min(lowest, values[c, q, per_slot - 1])
-                            floor[c, at] = lowest
+                        v = _triple(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                        if v < 0.0 or v > v_hi:
+                            continue
+                        at = _cell_of(a, b, cc, u, table, origin)
+                        if at < 0:
+                            continue
+                        found[c] += 1
+                        if v <= floor[c, at]:
+                            continue
+                        s = at * POLAR_CODES + _polar_class(x, y, z, nx, ny, nz, i, j, k, codes)
+                        if v <= values[c, s, per_slot - 1]:
+                            continue
+                        r = per_slot - 1
+                        while r > 0 and values[c, s, r - 1] < v:
+                            values[c, s, r] = values[c, s, r - 1]
+                            triples[c, s, r, 0] = triples[c, s, r - 1, 0]
+                            triples[c, s, r, 1] = triples[c, s, r - 1, 1]
+                            triples[c, s, r, 2] = triples[c, s, r - 1, 2]
+                            r -= 1
+                        values[c, s, r] = v
+                        triples[c, s, r, 0] = i
+                        triples[c, s, r, 1] = j
+                        triples[c, s, r, 2] = k
+                        lowest = np.inf
+                        for q in range(at * POLAR_CODES, at * POLAR_CODES + POLAR_CODES):
+                            lowest = min(lowest, values[c, q, per_slot - 1])
+                        floor[c, at] = lowest
     return values, triples, found

@@ -118,6 +118,14 @@ def search(con, p, log, what):
     return {"grasps": _count(con, "todo"), "levels": levels, "seconds": time.perf_counter() - t}
 
 
+def serves_all(con, table, parts):
+    """Whether some grasp of a matches table (``matches``, or the descent's
+    ``kept_matches``) has a match in every other of the ``parts`` parts."""
+    assert table in ("matches", "kept_matches")
+    return con.execute(f'select count(*) from (select part, candidate from "{table}" group by all '
+                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0] > 0
+
+
 def _best_common(con, others):
     """The highest exact worst-part q among the searched grasps that serve every part."""
     return con.execute(sql.text("match/16_common"), {"others": others}).fetchall()[0][0]

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import design, figures, store
+from . import descent, design, figures, store
 
 
 def clamp_table(doc):
@@ -163,10 +163,6 @@ def _descent_section(d):
     if not d.get("ran"):
         return ("<section><h2>Search below the window</h2><p>Not needed: the window holds a grasp "
                 "common to all parts.</p></section>")
-    verdict = {"common": "a grasp common to all parts was found",
-               "floor": f"no grasp common to all parts down to the floor, Q = {d['floor_q']:.4g}",
-               "time budget": "stopped by the time budget (quality.descent_seconds) before the floor",
-               "size budget": "stopped by the size budget (quality.descent_candidates) before the floor"}[d["stopped"]]
     rows = [{"level": v["level"], "leader Q from": v["q_hi"], "leader Q to": v["q_lo"], "cells": v["cells"],
              **{f"{p}: kept / compatible": f"{v['candidates'][p]:,} / {v['compatible'][p]:,}" for p in v["candidates"]},
              "seconds": v["seconds"], "join seconds": v["join_seconds"], "common": v["common"]}
@@ -176,7 +172,7 @@ def _descent_section(d):
              "were searched.")
     return (f"<section><h2>Search below the window</h2><p>Led by {html.escape(d['leader'])} (the fewest "
             f"candidates in the window): {len(d['levels'])} levels, down to Q = {d['lowest_q']:.4g}; "
-            f"{verdict}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
+            f"{html.escape(descent.verdict(d))}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
 
 
 def write(out, loaded, result, doc):

@@ -273,7 +273,7 @@ def _matches(ctx):
     ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log)
     matches.drop_work_tables(con)
     ctx.descent = {"enabled": ctx.cfg["quality"]["descent"], "ran": False}
-    if ctx.cfg["quality"]["descent"] and not _common_in_window(con, len(ctx.names)):
+    if ctx.cfg["quality"]["descent"] and not matches.serves_all(con, "matches", len(ctx.names)):
         ctx.descent = descent.run(ctx)
         sql.view_parquet(con, "candidates", store.glob(ctx.out / "candidates"))
         if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
@@ -283,12 +283,6 @@ def _matches(ctx):
     con.execute("drop table matches").fetchall()
     sql.view_parquet(con, "matches", str(ctx.out / "matches.parquet"))
     return {"join": ctx.join, "descent": ctx.descent}
-
-
-def _common_in_window(con, parts):
-    """Whether some grasp of the window's join matches in every other part."""
-    return con.execute("select count(*) from (select part, candidate from matches group by all "
-                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0] > 0
 
 
 def _matches_back(ctx, record):

@@ -109,9 +109,7 @@ def _corner(path, side=100.0, pitch=20.0):
     meshes = []
     for v in (np.column_stack([a, b, zero]), np.column_stack([zero, a, b]), np.column_stack([b, zero, a])):
         i, j = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
-        p00, p10, p01, p11 = i * (n + 1) + j, (i + 1) * (n + 1) + j, i * (n + 1) + j + 1, (i + 1) * (n + 1) + j + 1
-        meshes.append(trimesh.Trimesh(v, np.concatenate([np.stack([p00, p10, p11], 1),
-                                                          np.stack([p00, p11, p01], 1)]), process=False))
+        meshes.append(trimesh.Trimesh(v, examples.cell_faces(i, j, n + 1), process=False))
     mesh = trimesh.util.concatenate(meshes)
     mesh.merge_vertices()
     mesh.export(path)
