@@ -40,7 +40,7 @@ def families(root):
 def search_depth(d):
     """How far the search went: ``window`` (the window held the answer), ``window only``
     (the descent is off), or ``descent: <why it stopped>, N levels, down to Q = x``."""
-    if not d.get("enabled", True):
+    if not d.get("enabled", True) or d.get("skipped"):
         return "window only"
     if not d.get("ran"):
         return "window"

@@ -1,9 +1,12 @@
 """Stage 4, candidates: every grasp in the window with its contacts, Q and feature vector.
 
 Rows (one Parquet file per part): ``part, candidate`` (0 = highest Q), ``level`` (0: the
-window; a descent level adds its own file, :mod:`pipeline.descent`), ``face_0..2``
-(contact face ids in canonical order), ``q``, ``v``, the feature vector ``side_0..2``,
-``polar_0..2``, ``azimuth_0..2`` and its binned columns ``bin_0..2``.
+window; a descent level adds its own file, :mod:`pipeline.descent`), ``face_0..n-1``
+(contact face ids in canonical order, n = ``candidates.clamps``), ``q``, ``v``, the
+feature vector ``side_0..2``, ``polar_0..2``, ``azimuth_0..2`` (the reference triangle,
+contacts 0-2) and its binned columns ``bin_0..2``; for n >= 4 also the list columns
+``further_dist``, ``further_chirality``, ``further_polar``, ``further_azimuth`` (contacts
+3..n-1, see :mod:`pipeline.features`).
 
 The features table holds every view of every candidate (see :mod:`pipeline.features`)
 with the same columns, ``view`` added; the similarity join reads it.
@@ -21,13 +24,25 @@ def bin_width(cfg):
     return math.log((1.0 + tol) / (1.0 - tol)) / cfg["matches"]["bins_per_range"]
 
 
-def _feature_columns(sides, angles, h):
+def _lists(values):
+    """A list column of the rows of ``values (c, m)``."""
+    c, m = values.shape
+    return pa.ListArray.from_arrays(pa.array(np.arange(c + 1, dtype=np.int32) * m),
+                                    pa.array(np.ascontiguousarray(values).reshape(-1)))
+
+
+def _feature_columns(sides, angles, h, dist=None, chirality=None):
     cols = {"side_0": sides[:, 0], "side_1": sides[:, 1], "side_2": sides[:, 2]}
     for k in range(3):
         cols[f"polar_{k}"] = angles[:, 2 * k]
         cols[f"azimuth_{k}"] = angles[:, 2 * k + 1]
     for k in range(3):
         cols[f"bin_{k}"] = np.floor(np.log(sides[:, k]) / h).astype(np.int32)
+    if dist is not None:
+        cols["further_dist"] = _lists(dist)
+        cols["further_chirality"] = _lists(chirality)
+        cols["further_polar"] = _lists(angles[:, 6::2])
+        cols["further_azimuth"] = _lists(angles[:, 7::2])
     return cols
 
 
@@ -46,16 +61,16 @@ def build(w, band, summary, cfg):
     candidates, views : pyarrow.Table
     """
     keep = quality.in_window(w.values, summary, w.name)
-    return tables(w.name, w.order[w.triples[keep]].astype(np.int64), w.values[keep], band, summary, cfg)
+    return tables(w.name, w.order[w.subsets[keep]].astype(np.int64), w.values[keep], band, summary, cfg)
 
 
-def tables(name, triples, values, band, summary, cfg, first=0, level=0):
+def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
     """Candidates and feature views of one part's grasps, ids ``first, first + 1, ...``
     in descending measure (ties: the given order).
 
     Parameters
     ----------
-    triples : (c, 3) int64
+    grasps : (c, n) int64
         Band rows of each grasp's contacts.
     values : (c,) float64
         Their measure V.
@@ -68,26 +83,37 @@ def tables(name, triples, values, band, summary, cfg, first=0, level=0):
     """
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]
-    triples = triples[rank]
+    grasps = np.ascontiguousarray(grasps[rank])
     pts = np.column_stack([band["x"], band["y"], band["z"]])
     nrm = np.column_stack([band["nx"], band["ny"], band["nz"]])
     face = np.asarray(band["face"], dtype=np.int64)
-    order, sides, angles = features.canonical(pts, nrm, face, triples)
     tol = cfg["matches"]["distance_tolerance"]
+    ratio = (1.0 + tol) / (1.0 - tol)
+    nc = grasps.shape[1]
+    further = ()
+    if nc == 3:
+        order, sides, angles = features.canonical(pts, nrm, face, grasps)
+    else:
+        order, sides, dist, chir, angles = features.canonical_n(pts, nrm, face, grasps, tol)
+        further = (dist, chir)
     h = bin_width(cfg)
     q = values / summary.v_max
     n = len(values)
     ids = np.arange(first, first + n, dtype=np.int64)
     cand = {"part": pa.array([name] * n, pa.string()), "candidate": ids,
             "level": np.full(n, level, dtype=np.int32)}
-    for k in range(3):
+    for k in range(nc):
         cand[f"face_{k}"] = face[order[:, k]]
     cand["q"] = q
     cand["v"] = values
-    cand.update(_feature_columns(sides, angles, h))
-    ratio = (1.0 + tol) / (1.0 - tol)
-    vc, vv, vs, va = features.views(pts, nrm, order, sides, ratio)
+    cand.update(_feature_columns(sides, angles, h, *further))
+    if nc == 3:
+        vc, vv, vs, va = features.views(pts, nrm, order, sides, ratio)
+        vfurther = ()
+    else:
+        vc, vv, vs, vd, vch, va = features.views_n(pts, nrm, order, ratio, tol)
+        vfurther = (vd, vch)
     view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
             "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
-    view.update(_feature_columns(vs, va, h))
+    view.update(_feature_columns(vs, va, h, *vfurther))
     return pa.table(cand), pa.table(view)

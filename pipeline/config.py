@@ -28,6 +28,7 @@ DEFAULTS = {
         "descent_candidates": 4000000,
     },
     "candidates": {
+        "clamps": 3,
         "min_clamp_spacing": 50.0,
         "min_height_ratio": 0.05,
         "max_memory_gib": 6.0,
@@ -40,6 +41,7 @@ DEFAULTS = {
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 MEASURES = ("paper", "trace")
 MATCH_MODES = ("cover", "full")
+MAX_CLAMPS = 6
 
 
 def _coerce(text, like, key):
@@ -161,6 +163,10 @@ def validate(cfg):
     number("quality", "descent_per_cell", 1, hi=64)
     number("quality", "descent_seconds", 0)
     number("quality", "descent_candidates", 1)
+    c = cfg["candidates"]["clamps"]
+    if isinstance(c, bool) or not isinstance(c, (int, float)) or c != int(c) or not 3 <= c <= MAX_CLAMPS:
+        raise InputError(f"config candidates.clamps = {c!r}: expected a whole number of clamps from 3 to "
+                         f"{MAX_CLAMPS} (the cost of the window grows as C(k, n) in the band's k triangles)")
     number("candidates", "min_clamp_spacing", 0)
     number("candidates", "min_height_ratio", 0, hi=0.86)
     number("candidates", "max_memory_gib", 0, lo_open=True)
@@ -175,7 +181,8 @@ def validate(cfg):
     for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
                          ("quality", "sample_size"), ("quality", "seed"),
                          ("quality", "descent_beta"), ("quality", "descent_candidates"),
-                         ("quality", "descent_per_cell"), ("matches", "bins_per_range")):
+                         ("quality", "descent_per_cell"), ("matches", "bins_per_range"),
+                         ("candidates", "clamps")):
         cfg[section][key] = int(cfg[section][key])
 
 

@@ -167,8 +167,8 @@ class Descent:
         quality.count_window(w, cfg, self.v_below)
         quality.fill(w, cfg, self.v_below)
         keep = w.values >= max(w.v_min_part, self.v_floor)     # fill keeps v <= v_below
-        triples, values = w.triples[keep], w.values[keep]
-        w.triples = w.values = w.hist = None
+        triples, values = w.subsets[keep], w.values[keep]
+        w.subsets = w.values = w.hist = None
         order = np.lexsort((np.arange(len(values)), -values))
         return triples[order], values[order]
 
@@ -293,7 +293,7 @@ def run(ctx):
             stopped = lvl
             break
         features_glob = store.glob(ctx.out / "features")
-        sql.view_parquet(con, "features", features_glob)
+        sql.view_features(con, features_glob)
         tj = time.perf_counter()
         # the leader's new grasps against every candidate kept, then its earlier levels'
         # grasps against the new candidates (the others' new candidates are members only:

@@ -30,7 +30,19 @@ def _axis_angle_deg(a, b):
 
 
 def _pair_distances(p):
-    return np.array([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
+    """Every contact-to-contact distance of labelled contacts ``p (n, 3)``, in the order of
+    :func:`pipeline.features.pairs`."""
+    ij = features.pairs(len(p))
+    return np.linalg.norm(p[ij[:, 0]] - p[ij[:, 1]], axis=1)
+
+
+def clamp_distance_error(errors, k):
+    """The signed relative error of largest magnitude among clamp ``k``'s distances to the
+    other clamps (``errors``: one per pair, :func:`pipeline.features.pairs` order)."""
+    n = (1 + math.isqrt(1 + 8 * len(errors))) // 2       # len(errors) = C(n, 2)
+    ij = features.pairs(n)
+    mine = [e for e, (a, b) in zip(errors, ij) if k in (a, b)]
+    return max(mine, key=abs)
 
 
 def placement(mesh_part, faces):
@@ -49,12 +61,12 @@ def approach_directions(part, points, normals):
     Parameters
     ----------
     part : pipeline.parts.Part
-    points, normals : (3, 3) float64
+    points, normals : (n, 3) float64
         Contacts and unit normals, part frame.
 
     Returns
     -------
-    (3, 3) float64
+    (n, 3) float64
         Unit directions (zero rows when the part has no boundary).
     """
     edge_id, count = sheet.edges(part.faces)
@@ -83,10 +95,10 @@ def _angle(u, v):
 def approaches(grasp, loaded):
     """Approach directions of a grasp's clamps, set into the grasp (gripper frame).
 
-    Per placement ``approach`` (3, 3): the way each clamp slides onto the sheet edge on
+    Per placement ``approach`` (n, 3): the way each clamp slides onto the sheet edge on
     that part, the outward in-plane normal of the boundary edge nearest the contact; per
-    grasp ``approach_spread_deg`` (3): the largest angle between a clamp's approach
-    directions over the parts, and ``rotary_dof`` (3): whether that spread exceeds
+    grasp ``approach_spread_deg`` (n): the largest angle between a clamp's approach
+    directions over the parts, and ``rotary_dof`` (n): whether that spread exceeds
     ``ROTARY_DEG`` (the paper's observation: a contact on the outer boundary of one part
     and an inner one of another needs a rotary degree of freedom).
     """
@@ -95,7 +107,7 @@ def approaches(grasp, loaded):
         d = approach_directions(loaded[name], np.array(pl["points"]), np.array(pl["normals"]))
         pl["approach"] = (d @ r.T).tolist()
     spread = []
-    for k in range(3):
+    for k in range(len(grasp["contacts"])):
         dirs = [np.array(pl["approach"][k]) for pl in grasp["placements"].values()]
         dirs = [u for u in dirs if np.linalg.norm(u) > 0]
         spread.append(max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0))
@@ -103,12 +115,13 @@ def approaches(grasp, loaded):
     grasp["rotary_dof"] = [s > ROTARY_DEG for s in spread]
 
 
-def lookups(con, chosen):
-    """The rows the design needs from the run's tables (views ``candidates``, ``matches``).
+def lookups(con, chosen, n=3):
+    """The rows the design needs from the run's tables (views ``candidates``, ``matches``)
+    for n-clamp grasps.
 
     Returns
     -------
-    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q, level)
+    candidates : dict of (part, candidate) -> ((face_0, ..., face_{n-1}), q, level)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     """
     needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
@@ -119,21 +132,23 @@ def lookups(con, chosen):
                 "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
             match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
             needed.add((r[0], r[1]))
+    faces = ", ".join(f"face_{k}" for k in range(n))
     for part, cand in needed:
-        cand_rows[(part, cand)] = con.execute(
-            "select face_0, face_1, face_2, q, level from candidates where part = $1 and candidate = $2",
-            [part, cand]).fetchone()
+        row = con.execute(f"select {faces}, q, level from candidates where part = $1 and candidate = $2",
+                          [part, cand]).fetchone()
+        cand_rows[(part, cand)] = (tuple(row[:n]), row[n], row[n + 1])
     return cand_rows, match_rows
 
 
 def table(doc):
-    """The design as rows (``design.parquet``): one per grasp, part and clamp."""
+    """The design as rows (``design.parquet``): one per grasp, part and clamp;
+    ``distance_error`` is the clamp's worst (:func:`clamp_distance_error`)."""
     rows = {k: [] for k in ("grasp", "part", "window_source", "level", "clamp", "face", "q", "x", "y", "z",
                             "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg",
                             "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof")}
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
-            for k in range(3):
+            for k in range(len(g["contacts"])):
                 rows["grasp"].append(gi)
                 rows["part"].append(name)
                 rows["window_source"].append(pl["window_source"])
@@ -149,7 +164,7 @@ def table(doc):
                     rows[a].append(v)
                 for a, v in zip(("approach_x", "approach_y", "approach_z"), pl["approach"][k]):
                     rows[a].append(v)
-                rows["distance_error"].append(pl["distance_error"][k])
+                rows["distance_error"].append(clamp_distance_error(pl["distance_error"], k))
                 rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
                 rows["approach_spread_deg"].append(g["approach_spread_deg"][k])
                 rows["rotary_dof"].append(g["rotary_dof"][k])
@@ -163,7 +178,7 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
     ----------
     cover : dict
         From :func:`pipeline.cover.choose`.
-    candidates : dict of (part, candidate) -> (face_0, face_1, face_2, q, level)
+    candidates : dict of (part, candidate) -> ((face_0, ..., face_{n-1}), q, level)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     loaded : dict of name -> pipeline.parts.Part
     own_windows : collection of str
@@ -175,8 +190,8 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
     grasps = []
     for g in cover["grasps"]:
         ref_part, ref_cand = g["part"], g["candidate"]
-        f0, f1, f2, q_ref, level_ref = candidates[(ref_part, ref_cand)]
-        ref_faces = np.array([f0, f1, f2])
+        ref_faces, q_ref, level_ref = candidates[(ref_part, ref_cand)]
+        ref_faces = np.array(ref_faces)
         pts, nrm, T = placement(loaded[ref_part], ref_faces)
         contacts = (T[:3, :3] @ pts.T).T + T[:3, 3]
         axes = (T[:3, :3] @ nrm.T).T
@@ -186,8 +201,8 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
                 faces, q, level = ref_faces, q_ref, level_ref
             else:
                 mc, mv, q = matches[(ref_part, ref_cand, name)]
-                c0, c1, c2, _, level = candidates[(name, mc)]
-                faces = np.array([c0, c1, c2])[features.PERMS[mv]]
+                canonical, _, level = candidates[(name, mc)]
+                faces = features.relabel(canonical, mv)
             p, n, t = placement(loaded[name], faces)
             moved = (t[:3, :3] @ p.T).T + t[:3, 3]
             d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
@@ -199,7 +214,7 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
                 "normals": n.tolist(),
                 "faces": [int(f) for f in faces],
                 "distance_error": ((d_p - d_g) / d_g).tolist(),
-                "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(3)],
+                "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(len(faces))],
             }
             quality[name] = float(q)
         grasp = {
@@ -263,7 +278,10 @@ def verify(design, sources, cfg):
             if err.max() > tol + eps:
                 raise VerificationError(
                     f"{where}: a contact distance is off by {err.max():.2%} (tolerance {tol:.0%})")
-            for k in range(3):
+            if len(faces) != len(contacts) or len(pts) != len(contacts):
+                raise VerificationError(f"{where}: {len(faces)} faces and {len(pts)} points for "
+                                        f"{len(contacts)} clamps")
+            for k in range(len(contacts)):
                 ang = _axis_angle_deg(r @ nrm[k], axes[k])
                 if ang > cone + 1e-7:
                     raise VerificationError(

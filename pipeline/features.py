@@ -179,3 +179,274 @@ def views(points, normals, order, sides, ratio):
 def frame(p):
     """The grasp frame of labelled contacts ``p (3, 3)``: rotation rows and origin."""
     return _frame(p[0], p[1], p[2]), p.mean(axis=0)
+
+
+# --- n >= 4 clamps ------------------------------------------------------------------------
+# Contacts 0, 1, 2 (the *reference triangle*) carry the n = 3 columns: ``side_k`` is the
+# distance between the two of them other than k, and the grasp frame is theirs. Every
+# further contact k = 3..n-1 adds, in list columns:
+#
+# * ``further_dist``: its distances to contacts 0..k-1, contact by contact (with the three
+#   sides: every contact-to-contact distance, as the paper's tolerance rule reads them);
+# * ``further_chirality``: the side of the reference plane it lies on, the sign of its
+#   height ``h`` over it (+1 or -1), 0 when ``|h| <= tol * (its least distance to 0, 1, 2)``:
+#   mirroring it through the plane then moves it less than twice the tolerance, so both
+#   sides are the same gripper (6 distances fix a tetrahedron only up to this mirror);
+# * ``further_polar``, ``further_azimuth``: its clamp axis in the grasp frame.
+#
+# The 3 + 3 (n - 3) distances to the reference contacts, the n - 3 signs and the 2 n
+# angles are the 5 n - 6 numbers of the paper; the distances between further contacts
+# (n >= 5) are kept for the exact test.
+#
+# Canonical order, greedy: contact 0 has the largest *spread* ``D_k`` (the sum of its
+# distances to the others); contact m >= 1 the largest sum of distances to contacts
+# 0..m-1 (so contact 1 is the farthest from 0); ties by smaller face id. For n = 3 this
+# is the n = 3 order (ascending opposite sides). A *view* is a relabelling in which every
+# choice is within the match tolerance of the best: the key of the contact at position m
+# is ``>= 1 / r`` times that of every contact after it, ``r = (1 + tol) / (1 - tol)``.
+# Under a labelling in which two grasps match, every distance, so every key (a sum of
+# distances), is within ``+-tol`` of the reference's, whose choices are exact: that
+# labelling is such a view. Only near-ties open views: a rectangle's four corners have 8
+# (not 24), a regular pentagon's 40 (not 120).
+from itertools import permutations as _permutations
+
+PERMS_N = {n: np.array(list(_permutations(range(n))), dtype=np.int64) for n in range(4, 7)}
+
+
+def further_count(n):
+    """(further distances, further contacts) of an n-clamp grasp: C(n, 2) - 3 and n - 3."""
+    return n * (n - 1) // 2 - 3, n - 3
+
+
+@njit(cache=True, inline="always")
+def _keys(dm, lab, m, used, out):
+    """Greedy key of every unused contact c at position m (``dm`` the distance matrix):
+    its spread for m = 0, else its distance sum to the contacts at positions 0..m-1."""
+    nc = dm.shape[0]
+    for c in range(nc):
+        out[c] = -1.0
+        if used[c]:
+            continue
+        t = 0.0
+        if m == 0:
+            for j in range(nc):
+                t += dm[c, j]
+        else:
+            for j in range(m):
+                t += dm[c, lab[j]]
+        out[c] = t
+
+
+@njit(cache=True, inline="always")
+def _distance_matrix(points, sites, dm):
+    nc = sites.shape[0]
+    for a in range(nc):
+        dm[a, a] = 0.0
+        for b in range(a + 1, nc):
+            d = _dist(points, sites[a], sites[b])
+            dm[a, b] = d
+            dm[b, a] = d
+
+
+@njit(cache=True)
+def _features_n(points, normals, lab, tol, sides, dist, chir, angles, w):
+    """Every feature of labelled contacts ``lab`` into row ``w`` of the outputs."""
+    nc = lab.shape[0]
+    l0, l1, l2 = lab[0], lab[1], lab[2]
+    sides[w, 0] = _dist(points, l1, l2)
+    sides[w, 1] = _dist(points, l0, l2)
+    sides[w, 2] = _dist(points, l0, l1)
+    e = 0
+    for k in range(3, nc):
+        for j in range(k):
+            dist[w, e] = _dist(points, lab[k], lab[j])
+            e += 1
+    dx0 = points[l1, 0] - points[l0, 0]
+    dx1 = points[l1, 1] - points[l0, 1]
+    dx2 = points[l1, 2] - points[l0, 2]
+    d20 = points[l2, 0] - points[l0, 0]
+    d21 = points[l2, 1] - points[l0, 1]
+    d22 = points[l2, 2] - points[l0, 2]
+    nx = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
+    ex0, ex1, ex2 = dx0 / nx, dx1 / nx, dx2 / nx
+    z0 = dx1 * d22 - dx2 * d21
+    z1 = dx2 * d20 - dx0 * d22
+    z2 = dx0 * d21 - dx1 * d20
+    nz = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    ez0, ez1, ez2 = z0 / nz, z1 / nz, z2 / nz
+    ey0 = ez1 * ex2 - ez2 * ex1
+    ey1 = ez2 * ex0 - ez0 * ex2
+    ey2 = ez0 * ex1 - ez1 * ex0
+    for k in range(nc):
+        lk = lab[k]
+        p, a = _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2,
+                     normals[lk, 0], normals[lk, 1], normals[lk, 2])
+        angles[w, 2 * k] = p
+        angles[w, 2 * k + 1] = a
+        if k >= 3:
+            h = ((points[lk, 0] - points[l0, 0]) * ez0 + (points[lk, 1] - points[l0, 1]) * ez1
+                 + (points[lk, 2] - points[l0, 2]) * ez2)
+            near = min(_dist(points, lk, l0), min(_dist(points, lk, l1), _dist(points, lk, l2)))
+            chir[w, k - 3] = 0 if abs(h) <= tol * near else (1 if h > 0 else -1)
+
+
+@njit(parallel=True, cache=True)
+def canonical_n(points, normals, faces, grasps, tol):
+    """Canonical order and features of every n-clamp candidate (n = ``grasps.shape[1]``).
+
+    Returns
+    -------
+    order : (c, n) int64
+        Site indices in canonical order (greedy, see above; ties by face id).
+    sides : (c, 3) float64
+    dist : (c, C(n, 2) - 3) float64
+    chirality : (c, n - 3) int8
+    angles : (c, 2 n) float64
+        polar_0, azimuth_0, ..., polar_{n-1}, azimuth_{n-1} in degrees.
+    """
+    c, nc = grasps.shape
+    order = np.empty((c, nc), dtype=np.int64)
+    sides = np.empty((c, 3))
+    dist = np.empty((c, nc * (nc - 1) // 2 - 3))
+    chir = np.empty((c, nc - 3), dtype=np.int8)
+    angles = np.empty((c, 2 * nc))
+    for r in prange(c):
+        dm = np.empty((nc, nc))
+        _distance_matrix(points, grasps[r], dm)
+        used = np.zeros(nc, dtype=np.bool_)
+        lab = np.empty(nc, dtype=np.int64)
+        key = np.empty(nc)
+        for m in range(nc):
+            _keys(dm, lab, m, used, key)
+            best = -1
+            for q in range(nc):
+                if used[q]:
+                    continue
+                if best < 0 or key[q] > key[best] or (key[q] == key[best]
+                                                       and faces[grasps[r, q]] < faces[grasps[r, best]]):
+                    best = q
+            lab[m] = best
+            used[best] = True
+        for m in range(nc):
+            order[r, m] = grasps[r, lab[m]]
+        _features_n(points, normals, order[r], tol, sides, dist, chir, angles, r)
+    return order, sides, dist, chir, angles
+
+
+@njit(cache=True)
+def _view_walk(dm, ratio, fill, labs):
+    """Depth-first over the admissible views of one candidate (``dm``: its canonical
+    contacts' distance matrix); with ``fill`` writes each view's labels into ``labs``.
+    Returns how many there are."""
+    nc = dm.shape[0]
+    lab = np.empty(nc, dtype=np.int64)
+    used = np.zeros(nc, dtype=np.bool_)
+    nxt = np.zeros(nc, dtype=np.int64)          # the next contact to try at each position
+    key = np.empty((nc, nc))
+    top = np.empty(nc)
+    count = 0
+    m = 0
+    _keys(dm, lab, 0, used, key[0])
+    top[0] = key[0].max()
+    while m >= 0:
+        c = nxt[m]
+        if c >= nc:
+            nxt[m] = 0
+            m -= 1
+            if m >= 0:
+                used[lab[m]] = False
+            continue
+        nxt[m] = c + 1
+        if used[c] or key[m, c] * ratio < top[m]:
+            continue
+        lab[m] = c
+        used[c] = True
+        if m == nc - 1:
+            if fill:
+                labs[count] = lab
+            count += 1
+            used[c] = False
+            continue
+        m += 1
+        _keys(dm, lab, m, used, key[m])
+        top[m] = key[m].max()
+    return count
+
+
+@njit(cache=True, inline="always")
+def _perm_rank(lab):
+    """Row of permutation ``lab`` in :data:`PERMS_N` (lexicographic order: Lehmer code)."""
+    nc = lab.shape[0]
+    rank = 0
+    for a in range(nc):
+        smaller = 0
+        for b in range(a + 1, nc):
+            if lab[b] < lab[a]:
+                smaller += 1
+        f = 1
+        for q in range(2, nc - a):
+            f *= q
+        rank += smaller * f
+    return rank
+
+
+@njit(parallel=True, cache=True)
+def views_n(points, normals, order, ratio, tol):
+    """Every admissible relabelling of every n-clamp candidate (view 0: the canonical one;
+    a view's number is the row of its permutation in :data:`PERMS_N` ``[n]``: position k
+    of the view holds canonical contact ``PERMS_N[n][view][k]``).
+
+    Returns
+    -------
+    candidate : (v,) int64
+    view : (v,) int16
+    sides, dist, chirality, angles : as :func:`canonical_n`, per view
+    """
+    c, nc = order.shape
+    counts = np.zeros(c, dtype=np.int64)
+    for r in prange(c):
+        dm = np.empty((nc, nc))
+        _distance_matrix(points, order[r], dm)
+        counts[r] = _view_walk(dm, ratio, False, np.empty((1, nc), dtype=np.int64))
+    offsets = np.zeros(c + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum(counts)
+    total = offsets[c]
+    cand = np.empty(total, dtype=np.int64)
+    view = np.empty(total, dtype=np.int16)
+    sides = np.empty((total, 3))
+    dist = np.empty((total, nc * (nc - 1) // 2 - 3))
+    chir = np.empty((total, nc - 3), dtype=np.int8)
+    angles = np.empty((total, 2 * nc))
+    for r in prange(c):
+        dm = np.empty((nc, nc))
+        _distance_matrix(points, order[r], dm)
+        labs = np.empty((counts[r], nc), dtype=np.int64)
+        _view_walk(dm, ratio, True, labs)
+        sites = np.empty(nc, dtype=np.int64)
+        for v in range(counts[r]):
+            w = offsets[r] + v
+            for k in range(nc):
+                sites[k] = order[r, labs[v, k]]
+            cand[w] = r
+            view[w] = _perm_rank(labs[v])
+            _features_n(points, normals, sites, tol, sides, dist, chir, angles, w)
+    return cand, view, sides, dist, chir, angles
+
+
+def pairs(n):
+    """The contact pairs of an n-clamp grasp in feature order: the sides (the pair opposite
+    contact 0, 1, 2 of the reference triangle), then each further contact k with 0..k-1.
+
+    Returns
+    -------
+    (C(n, 2), 2) int64
+    """
+    out = [(1, 2), (0, 2), (0, 1)] + [(k, j) for k in range(3, n) for j in range(k)]
+    return np.array(out, dtype=np.int64)
+
+
+def relabel(faces, view):
+    """The contacts of a candidate (canonical ``faces``, n of them) in its view ``view``."""
+    faces = np.asarray(faces)
+    perm = PERMS[view] if len(faces) == 3 else PERMS_N[len(faces)][view]
+    return faces[perm]

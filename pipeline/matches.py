@@ -170,7 +170,7 @@ def join(con, features_glob, cfg, log=print):
     p = _params(cfg)
     mode = cfg["matches"]["mode"]
     t0 = time.perf_counter()
-    sql.view_parquet(con, "features", features_glob)
+    sql.view_features(con, features_glob)
     # one level: the candidate ids already run in descending q, and every grasp is a reference
     con.execute("create or replace temp view member_features as "
                 "select *, candidate as member_rank from features").fetchall()

@@ -10,7 +10,7 @@ For every part: its largest measure (exact, :func:`pipeline.kernels.max_pass`), 
 
 Only the top of the distribution is counted exactly (that is all the window needs);
 the whole distribution (the paper's Fig. 7) comes from a uniform random sample of
-triples and is marked ``exact = false`` in the histogram table.
+n-subsets and is marked ``exact = false`` in the histogram table.
 """
 from dataclasses import asdict, dataclass, field
 import time
@@ -18,7 +18,7 @@ from math import comb
 
 import numpy as np
 
-from . import kernels
+from . import kernels, subsets
 from .errors import InputError
 
 BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
@@ -44,10 +44,10 @@ class PartQuality:
     hist: np.ndarray = None     # (n, nbins) uint32 exact counts on [v_lo, v_hi]
     bin_lo: int = 0
     v_min_part: float = 0.0     # the part's own threshold (Q_min^i * V_max)
-    triples: np.ndarray = None  # (c, 3) int32 sorted positions
+    subsets: np.ndarray = None  # (c, n) int32 sorted positions of each grasp's n contacts
     values: np.ndarray = None   # (c,) float64
     sample: np.ndarray = field(default=None, repr=False)
-    valid_fraction: float = 1.0  # share of random triples that are valid grasps
+    valid_fraction: float = 1.0  # share of random n-subsets that are valid grasps
     v_hi_used: float = 0.0       # upper edge of the counted range
     key_min_part: int = 0        # tie key of v_min_part
     beta_exceeded: int = 0       # > beta grasps kept: the part's top values tie (0: no)
@@ -58,6 +58,37 @@ def _params(cfg):
     c = cfg["candidates"]
     return (float(c["min_clamp_spacing"]), float(c["min_height_ratio"]),
             kernels.MEASURES[cfg["quality"]["measure"]])
+
+
+def clamps(cfg):
+    """The number of clamps n of a grasp (``candidates.clamps``)."""
+    return int(cfg["candidates"]["clamps"])
+
+
+# The passes per n: n = 3 runs the tuned triple loops of :mod:`pipeline.kernels`, n >= 4
+# the branch and bound of :mod:`pipeline.subsets` (same arguments after ``n``).
+def _max_pass(points, cfg, seed):
+    spacing, height, measure = _params(cfg)
+    if clamps(cfg) == 3:
+        return kernels.max_pass(points, spacing, height, measure, seed)
+    return subsets.max_pass(points, clamps(cfg), spacing, height, measure, seed)
+
+
+def _histogram_pass(points, cfg, v_lo, v_hi, progress):
+    spacing, height, measure = _params(cfg)
+    nbins = cfg["quality"]["histogram_bins"]
+    if clamps(cfg) == 3:
+        return kernels.histogram_pass(points, spacing, height, measure, v_lo, v_hi, nbins, progress=progress)
+    return subsets.histogram_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins,
+                                  progress=progress)
+
+
+def _fill_pass(points, cfg, v_lo, v_hi, bin_lo, offsets):
+    spacing, height, measure = _params(cfg)
+    nbins = cfg["quality"]["histogram_bins"]
+    if clamps(cfg) == 3:
+        return kernels.fill_pass(points, spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets)
+    return subsets.fill_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets)
 
 
 @dataclass
@@ -100,7 +131,7 @@ class Window(Bounds):
 
 
 def sample_values(points, cfg, size, rng):
-    """Measures of the valid ones among ``size`` uniform random triples, and their share.
+    """Measures of the valid ones among ``size`` uniform random n-subsets, and their share.
 
     Returns
     -------
@@ -108,10 +139,12 @@ def sample_values(points, cfg, size, rng):
     valid_fraction : float
     """
     spacing, height, measure = _params(cfg)
-    if len(points) < 3:
+    n = clamps(cfg)
+    if len(points) < n:
         return np.empty(0), 0.0
-    idx = rng.integers(0, len(points), size=(size, 3))
-    v = kernels.sample_pass(points, idx, spacing, height, measure)
+    idx = rng.integers(0, len(points), size=(size, n))
+    sample = kernels.sample_pass if n == 3 else subsets.sample_pass
+    v = sample(points, idx, spacing, height, measure)
     ok = v >= 0.0
     return v[ok], float(ok.mean())
 
@@ -119,7 +152,7 @@ def sample_values(points, cfg, size, rng):
 def check_memory(windows, cfg):
     """Refuse, before any enumeration, a beta whose candidates cannot fit in memory."""
     beta = cfg["quality"]["beta"]
-    est = sum(min(beta, comb(len(w.points), 3)) for w in windows)
+    est = sum(min(beta, comb(len(w.points), clamps(cfg))) for w in windows)
     need = est * BYTES_PER_CANDIDATE / 2**30
     limit = cfg["candidates"]["max_memory_gib"]
     if need > limit:
@@ -148,24 +181,24 @@ def prepare(bands):
 def part_maxima(windows, cfg, rng):
     """Exact largest measure of every part (branch and bound seeded by a sample)."""
     spacing, height, measure = _params(cfg)
+    n = clamps(cfg)
     for w in windows:
         w.sample, w.valid_fraction = sample_values(w.points, cfg, int(cfg["quality"]["sample_size"]), rng)
         seed = float(w.sample.max()) if len(w.sample) else -1.0
-        w.v_max = float(kernels.max_pass(w.points, spacing, height, measure, seed))
+        w.v_max = float(_max_pass(w.points, cfg, seed)) if len(w.points) >= n else -1.0
         if w.v_max <= 0:
             raise InputError(
-                f"part {w.name}: no valid 3-clamp grasp (all triples closer than "
-                f"min_clamp_spacing = {spacing} or collinear)"
+                f"part {w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
+                f"(every {n} of them have two closer than candidates.min_clamp_spacing = {spacing} mm, "
+                f"or no three far enough from a line for candidates.min_height_ratio = {height}); "
+                "lower those, or candidates.clamps"
             )
 
 
 def count_window(w, cfg, v_hi, progress=None):
     """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps."""
-    spacing, height, measure = _params(cfg)
     beta = cfg["quality"]["beta"]
-    nbins = cfg["quality"]["histogram_bins"]
-    n = len(w.points)
-    total = comb(n, 3)
+    total = comb(len(w.points), clamps(cfg))
     below = np.sort(w.sample[w.sample <= v_hi])[::-1]
     factor = 4.0
     while True:
@@ -173,8 +206,7 @@ def count_window(w, cfg, v_hi, progress=None):
         rank = int(factor * beta / total * len(w.sample)) if total else 0
         v_lo = float(below[rank]) if rank < len(below) else 0.0
         v_lo = min(v_lo, v_hi * 0.999999)
-        hist = kernels.histogram_pass(w.points, spacing, height, measure, v_lo, v_hi, nbins,
-                                      progress=progress)
+        hist = _histogram_pass(w.points, cfg, v_lo, v_hi, progress)
         counted = int(hist.sum(dtype=np.int64))
         if counted > beta or v_lo == 0.0:
             break
@@ -187,16 +219,13 @@ def count_window(w, cfg, v_hi, progress=None):
 
 def fill(w, cfg, v_hi):
     """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi``; set its threshold."""
-    spacing, height, measure = _params(cfg)
     beta = cfg["quality"]["beta"]
-    nbins = cfg["quality"]["histogram_bins"]
     cap = w.hist[:, w.bin_lo:].sum(axis=1, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(cap)]).astype(np.int64)
-    triples, values, counts = kernels.fill_pass(
-        w.points, spacing, height, measure, w.v_lo, v_hi, nbins, w.bin_lo, offsets)
+    grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets)
     if not np.array_equal(counts, cap):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
-    w.triples, w.values = triples, values
+    w.subsets, w.values = grasps, values
     keys = tie_key(values, v_hi / (1 + TIE))
     w.beta_exceeded = 0
     if len(values) > beta:
@@ -229,7 +258,7 @@ def histogram_table(windows, cfg, v_max, sample_bins=100):
         rows["q_lo"] += edges[:-1][keep].tolist()
         rows["q_hi"] += edges[1:][keep].tolist()
         rows["count"] += counts[keep].tolist()
-        total = comb(len(w.points), 3) * w.valid_fraction
+        total = comb(len(w.points), clamps(cfg)) * w.valid_fraction
         h, e = np.histogram(w.sample / v_max, bins=sample_bins, range=(0.0, 1.0))
         scale = total / max(len(w.sample), 1)
         rows["part"] += [w.name] * sample_bins

@@ -26,13 +26,13 @@ def clamp_table(doc):
     rotary DoF come from the design, :func:`pipeline.design.approaches`)."""
     rows = []
     for gi, g in enumerate(doc["grasps"]):
-        for k in range(3):
+        for k in range(len(g["contacts"])):
             for name, pl in g["placements"].items():
                 rows.append({
                     "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
                     "level": pl.get("level", 0),
                     "contact": g["contacts"][k], "axis": g["axes"][k],
-                    "distance_error": pl["distance_error"][k], "axis_angle_deg": pl["axis_angle_deg"][k],
+                    "distance_error": design.clamp_distance_error(pl["distance_error"], k), "axis_angle_deg": pl["axis_angle_deg"][k],
                     "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
                     "rotary_dof": g["rotary_dof"][k],
                 })
@@ -85,8 +85,8 @@ def grasp_figure(part, pl, gi, path):
     ax.add_collection3d(Poly3DCollection(tri[::step], facecolors="#cccccc", edgecolors="none", alpha=0.35))
     pts, nrm = np.array(pl["points"]), np.array(pl["normals"])
     size = float(np.ptp(part.vertices, axis=0).max())
-    colours = ["#d62728", "#1f77b4", "#2ca02c"]
-    for k in range(3):
+    colours = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+    for k in range(len(pts)):
         ax.scatter(*pts[k], color=colours[k], s=40, depthshade=False, label=f"clamp {k}")
         a, b = pts[k] - 0.08 * size * nrm[k], pts[k] + 0.08 * size * nrm[k]
         ax.plot(*zip(a, b), color=colours[k], lw=2)
@@ -215,7 +215,7 @@ def write(out, loaded, result, doc):
             contacts = [{"clamp": k, "contact (mm)": g["contacts"][k], "axis": g["axes"][k],
                          "approach spread (deg)": next(r["approach_spread_deg"] for r in mine if r["clamp"] == k),
                          "rotary DoF needed": next(r["rotary_dof"] for r in mine if r["clamp"] == k)}
-                        for k in range(3)]
+                        for k in range(len(g["contacts"]))]
             html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
                           + _table(contacts, list(contacts[0])) + _table(mine, [
                               "part", "window_source", "level", "clamp", "distance_error", "axis_angle_deg", "approach",

@@ -249,7 +249,7 @@ def _candidates(ctx):
     cand_tables, view_tables = {}, {}
     for w in ctx.windows:
         cand_tables[w.name], view_tables[w.name] = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
-        w.triples = w.values = w.hist = None
+        w.subsets = w.values = w.hist = None
         ctx.log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
     ctx.windows = None
     ctx.before_writing()
@@ -273,7 +273,11 @@ def _matches(ctx):
     ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log)
     matches.drop_work_tables(con)
     ctx.descent = {"enabled": ctx.cfg["quality"]["descent"], "ran": False}
-    if ctx.cfg["quality"]["descent"] and not matches.serves_all(con, "matches", len(ctx.names)):
+    n = quality.clamps(ctx.cfg)
+    if n != 3:
+        # the descent's cells and compatible pass are those of a triangle's sorted sides
+        ctx.descent["skipped"] = f"the descent searches 3-clamp grasps only (candidates.clamps = {n})"
+    elif ctx.cfg["quality"]["descent"] and not matches.serves_all(con, "matches", len(ctx.names)):
         ctx.descent = descent.run(ctx)
         sql.view_parquet(con, "candidates", store.glob(ctx.out / "candidates"))
         if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
@@ -304,7 +308,7 @@ def _cover_back(ctx, record):
 
 
 def _design(ctx):
-    cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen)
+    cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen, quality.clamps(ctx.cfg))
     ctx.doc = design.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
                            own_windows=ctx.summary.own)
     ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
@@ -355,8 +359,9 @@ def _report(ctx):
 _WINDOW = ("quality.measure", "quality.beta", "quality.histogram_bins", "quality.sample_size", "quality.seed")
 _DESCENT = ("quality.descent", "quality.q_floor", "quality.descent_beta", "quality.descent_per_cell",
             "quality.descent_seconds", "quality.descent_candidates")
-# the quality stage reads the candidate-validity keys (they decide which triples count)
-_VALIDITY = ("candidates.min_clamp_spacing", "candidates.min_height_ratio", "candidates.max_memory_gib")
+# the quality stage reads the candidate-validity keys (they decide which n-subsets count)
+_VALIDITY = ("candidates.clamps", "candidates.min_clamp_spacing", "candidates.min_height_ratio",
+             "candidates.max_memory_gib")
 
 STAGES = (
     Stage("parts", (), ("mesh",), ("parts.parquet",), _parts, _parts_back),

@@ -43,10 +43,25 @@ def connect(threads=None, memory_gib=None, spill_dir=None):
     return con
 
 
+FURTHER = (("further_dist", "double[]"), ("further_chirality", "tinyint[]"),
+           ("further_polar", "double[]"), ("further_azimuth", "double[]"))
+
+
 def view_parquet(con, name, path_glob):
     """Register a Parquet file or glob as view ``name`` (the path is bound, not formatted)."""
     rel = con.read_parquet(path_glob, hive_partitioning=False)
     rel.create_view(name, replace=True)
+    return rel
+
+
+def view_features(con, path_glob):
+    """The features table as view ``features``; a 3-clamp run's files have no further
+    contacts, so the view gives them null list columns (see :mod:`pipeline.features`)."""
+    rel = con.read_parquet(path_glob, hive_partitioning=False)
+    missing = [f"cast(null as {kind}) as {col}" for col, kind in FURTHER if col not in rel.columns]
+    if missing:
+        rel = rel.project(", ".join(["*"] + missing))
+    rel.create_view("features", replace=True)
     return rel
 
 

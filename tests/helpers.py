@@ -161,3 +161,136 @@ def check_cover(sets, parts):
         assert got is not None and len(got) == best[0]
         assert set().union(*(s["parts"] for s in got)) == set(parts)
         assert min(s["worst_q"] for s in got) == best[1]
+
+
+# --- n clamps -----------------------------------------------------------------------------
+def bases_n(rng, nc, count=8):
+    """Base grasps of ``nc`` contacts (contacts (nc, 3), axes (nc, 3)): a rectangle's
+    corners (n = 4: eight near-tied relabellings) or a regular pentagon (n = 5), random
+    flat ones, and a pair of mirror images (a further contact lifted off the plane, then
+    reflected: the chirality decides)."""
+    out = []
+    for b in range(count):
+        if b == 0:
+            if nc == 4:
+                w, h = rng.uniform(300, 500), rng.uniform(200, 300)
+                pts = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]], dtype=float)
+            else:
+                t = 2 * np.pi * np.arange(nc) / nc
+                pts = 250 * np.column_stack([np.cos(t), np.sin(t), np.zeros(nc)])
+        else:
+            pts = np.column_stack([rng.uniform(0, 500, nc), rng.uniform(0, 350, nc), np.zeros(nc)])
+            if b >= count - 2:
+                pts[3, 2] = 120.0 * (1 if b == count - 2 else -1)   # mirror images of each other
+                if b == count - 1:
+                    pts[:, :2] = prev[:, :2]
+            prev = pts
+        axes = rng.normal(size=(nc, 3)) * 0.3 + [0, 0, 1]
+        out.append((pts, axes / np.linalg.norm(axes, axis=1, keepdims=True)))
+    return out
+
+
+def family_n(rng, nc, n_parts=3, per_part=120):
+    """Candidates of ``nc`` contacts around :func:`bases_n`, perturbed in size, shape and
+    axes and moved rigidly, contacts in random order: part -> (points (c * nc, 3), normals)."""
+    bases = bases_n(rng, nc)
+    parts = {}
+    for p in range(n_parts):
+        pts, nrm = [], []
+        for c in range(per_part):
+            base, axes = bases[rng.integers(len(bases))]
+            t = base * (1 + rng.uniform(-0.03, 0.03, size=(nc, 1))) + rng.normal(scale=2.0, size=(nc, 3))
+            ax = axes + rng.normal(scale=0.25, size=(nc, 3))
+            ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+            ax *= rng.choice([-1, 1], size=(nc, 1))
+            shuffle = rng.permutation(nc)
+            r, s = rotation(rng), rng.uniform(-1000, 1000, 3)
+            pts.append((t @ r.T + s)[shuffle])
+            nrm.append((ax @ r.T)[shuffle])
+        parts[f"p{p}"] = (np.concatenate(pts), np.concatenate(nrm))
+    return parts
+
+
+def _chirality(p, tol):
+    ez = np.cross(p[1] - p[0], p[2] - p[0])
+    ez /= np.linalg.norm(ez)
+    out = []
+    for k in range(3, len(p)):
+        h = float(np.dot(p[k] - p[0], ez))
+        near = min(np.linalg.norm(p[k] - p[j]) for j in range(3))
+        out.append(0 if abs(h) <= tol * near else np.sign(h))
+    return np.array(out)
+
+
+def brute_force_n(grasps, tol, cos_cone):
+    """All pairs, all n! relabellings of the other grasp: every contact-to-contact
+    distance within +-tol, every axis in the cone (frame of contacts 0, 1, 2), no further
+    contact on the other side of the reference plane."""
+    nc = len(next(iter(grasps.values()))[0])
+    perms = [list(p) for p in itertools.permutations(range(nc))]
+    ij = features.pairs(nc)
+    keys = list(grasps)
+    part = np.array([k[0] for k in keys])
+    cand = np.array([k[1] for k in keys])
+    q = np.array([grasps[k][2] for k in keys])
+    dist = np.empty((len(keys), len(perms), len(ij)))
+    local = np.empty((len(keys), len(perms), nc, 3))
+    chir = np.empty((len(keys), len(perms), nc - 3))
+    for g, k in enumerate(keys):
+        p, n, _ = grasps[k]
+        for j, perm in enumerate(perms):
+            pp = p[perm]
+            dist[g, j] = np.linalg.norm(pp[ij[:, 0]] - pp[ij[:, 1]], axis=1)
+            local[g, j] = n[perm] @ _frame(pp).T
+            chir[g, j] = _chirality(pp, tol)
+    best = {}
+    for g, (pa_, ca) in enumerate(keys):
+        da, ua, cha = dist[g, 0], local[g, 0], chir[g, 0]
+        ok = (np.all(np.abs(dist - da) <= tol * da, axis=2)
+              & np.all(np.abs((local * ua).sum(axis=3)) >= cos_cone, axis=2)
+              & np.all(chir * cha >= 0, axis=2))
+        ok = np.any(ok, axis=1) & (part != pa_)
+        for pb in np.unique(part[ok]):
+            sel = np.flatnonzero(ok & (part == pb))
+            top = sel[np.lexsort((cand[sel], -q[sel]))[0]]
+            best[(pa_, ca, pb)] = (cand[top], q[top])
+    return best
+
+
+def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
+    """:func:`join_and_brute_force` for n-clamp candidates (``pipeline.candidates``' own
+    feature builder, then the DuckDB join, then :func:`brute_force_n`).
+
+    Returns
+    -------
+    got, want, con, stats, qs, views : as :func:`join_and_brute_force`, and the number of
+    feature views written
+    """
+    from pipeline import candidates
+
+    tol = cfg["matches"]["distance_tolerance"]
+    cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))
+    nc = cfg["candidates"]["clamps"]
+    tables, grasps, views = {}, {}, 0
+
+    class Summary:
+        v_max = 1.0
+
+    for name, (pts, nrm) in family.items():
+        c = len(pts) // nc
+        band = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "nx": nrm[:, 0], "ny": nrm[:, 1],
+                "nz": nrm[:, 2], "face": np.arange(len(pts))}
+        q = np.sort(rng.uniform(0.5, 1.0, c).round(q_decimals))[::-1]
+        cand, view = candidates.tables(name, np.arange(nc * c).reshape(c, nc), q, band, Summary, cfg)
+        tables[name] = view
+        views += view.num_rows
+        faces = np.column_stack([cand.column(f"face_{k}").to_numpy() for k in range(nc)])
+        for i, cid in enumerate(cand.column("candidate").to_numpy()):
+            grasps[(name, int(cid))] = (pts[faces[i]], nrm[faces[i]], cand.column("q")[i].as_py())
+    store.write_partitioned(tables, folder / "features")
+    con = sql.connect()
+    stats = matches.join(con, store.glob(folder / "features"), cfg, log=lambda m: None)
+    got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
+        "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
+    qs = {k: g[2] for k, g in grasps.items()}
+    return got, brute_force_n(grasps, tol, cos_cone), con, stats, qs, views

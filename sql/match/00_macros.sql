@@ -10,6 +10,12 @@
 -- the cone of each other (false proves that no grasp of the one range matches one of the other).
 -- grasp_match: the exact hyper-rectangle rule of JoinCGS, member m against reference r:
 -- every side within +-tol of the reference's, every axis inside the friction cone.
+-- further_match: the same rule on the further contacts of an n >= 4 clamp grasp (list
+-- columns, null for n = 3): every further distance within +-tol, every further axis inside
+-- the cone, and no further contact on the opposite side of the reference plane
+-- (chirality -1 against +1, where 0 is a contact within tolerance of the plane).
+-- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
+-- when there is none).
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
 create or replace temp macro bin_from(side, tol, u) as cast(floor(ln(side * (1 - tol)) / u - 1e-9) as integer);
 create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + tol)) / u + 1e-9) as integer);
@@ -34,3 +40,17 @@ create or replace temp macro grasp_match(
     and axis_cos(r_polar_0, r_azimuth_0, m_polar_0, m_azimuth_0) >= cos_cone
     and axis_cos(r_polar_1, r_azimuth_1, m_polar_1, m_azimuth_1) >= cos_cone
     and axis_cos(r_polar_2, r_azimuth_2, m_polar_2, m_azimuth_2) >= cos_cone;
+create or replace temp macro further_match(
+        r_dist, r_chirality, r_polar, r_azimuth, m_dist, m_chirality, m_polar, m_azimuth, tol, cos_cone) as
+    r_dist is null
+    or (list_bool_and(list_transform(range(1, len(r_dist) + 1),
+                                     lambda e: abs(m_dist[e] - r_dist[e]) <= tol * r_dist[e]))
+        and list_bool_and(list_transform(range(1, len(r_polar) + 1),
+                                         lambda k: axis_cos(r_polar[k], r_azimuth[k], m_polar[k], m_azimuth[k]) >= cos_cone
+                                                   and r_chirality[k] * m_chirality[k] >= 0)));
+create or replace temp macro further_error(r_dist, m_dist) as
+    coalesce(list_max(list_transform(range(1, len(r_dist) + 1),
+                                     lambda e: abs(m_dist[e] - r_dist[e]) / r_dist[e])), 0.0);
+create or replace temp macro further_cos(r_polar, r_azimuth, m_polar, m_azimuth) as
+    coalesce(list_min(list_transform(range(1, len(r_polar) + 1),
+                                     lambda k: axis_cos(r_polar[k], r_azimuth[k], m_polar[k], m_azimuth[k]))), 1.0);

@@ -11,7 +11,10 @@ select
     coalesce(grasp_match(
         r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
         k.side_0, k.side_1, k.side_2, k.polar_0, k.azimuth_0, k.polar_1, k.azimuth_1, k.polar_2, k.azimuth_2,
-        $tol, $cos_cone), false) as core_match,
+        $tol, $cos_cone)
+        and further_match(r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth,
+                          k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth,
+                          $tol, $cos_cone), false) as core_match,
     k.q as core_q
 from refs as r
 join reach as t

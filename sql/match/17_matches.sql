@@ -7,11 +7,13 @@ select
     m.candidate as match_candidate, m.view as match_view, m.q as match_q,
     greatest(abs(m.side_0 - r.side_0) / r.side_0,
              abs(m.side_1 - r.side_1) / r.side_1,
-             abs(m.side_2 - r.side_2) / r.side_2) as distance_error,
+             abs(m.side_2 - r.side_2) / r.side_2,
+             further_error(r.further_dist, m.further_dist)) as distance_error,
     degrees(acos(least(1.0,
         axis_cos(r.polar_0, r.azimuth_0, m.polar_0, m.azimuth_0),
         axis_cos(r.polar_1, r.azimuth_1, m.polar_1, m.azimuth_1),
-        axis_cos(r.polar_2, r.azimuth_2, m.polar_2, m.azimuth_2)))) as axis_angle_deg
+        axis_cos(r.polar_2, r.azimuth_2, m.polar_2, m.azimuth_2),
+        further_cos(r.further_polar, r.further_azimuth, m.further_polar, m.further_azimuth)))) as axis_angle_deg
 from found as f
 join refs as r
     on r.part = f.part and r.candidate = f.candidate

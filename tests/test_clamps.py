@@ -1,0 +1,183 @@
+"""n clamps (candidates.clamps = 4..6): the window against numpy over every n-subset,
+the features' invariance, the join against an all-relabellings brute force, and a
+planted 4-corner family through the whole pipeline."""
+import math
+from itertools import combinations
+
+import numpy as np
+import pytest
+
+from pipeline import config, features, quality, subsets
+
+from helpers import best_common, family_n, join_and_brute_force_n, rotation
+
+
+def _all_values(points, nc, spacing, height, measure):
+    """Measure of every valid n-subset (numpy, from the population variances)."""
+    idx = np.array(list(combinations(range(len(points)), nc)))
+    p = points[idx]                                          # (s, n, 3)
+    d2 = ((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(axis=3)
+    a, b = np.triu_indices(nc, 1)
+    ok = d2[:, a, b].min(axis=1) >= spacing ** 2
+    fine = np.zeros(len(idx), dtype=bool)
+    for i, j, k in combinations(range(nc), 3):
+        s1, s2, s3 = d2[:, i, j], d2[:, i, k], d2[:, j, k]
+        a16 = 2 * (s1 * s2 + s2 * s3 + s3 * s1) - (s1 * s1 + s2 * s2 + s3 * s3)
+        fine |= a16 >= 4 * height ** 2 * np.maximum(s1, np.maximum(s2, s3)) ** 2
+    var = p.var(axis=1)
+    v = var.sum(axis=1) if measure == "trace" else np.linalg.norm(var, axis=1)
+    return v[ok & fine], idx[ok & fine]
+
+
+@pytest.mark.parametrize("nc,measure", [(4, "paper"), (4, "trace"), (5, "trace")])
+def test_window_is_exact_for_n_clamps(nc, measure):
+    rng = np.random.default_rng(4)
+    sizes = (("a", 30), ("b", 34), ("c", 26)) if nc == 4 else (("a", 21), ("b", 23), ("c", 19))
+    bands = {}
+    for name, n in sizes:
+        pts = rng.uniform(0, 500, size=(n, 3)) * [1, 0.8, 0.1]
+        bands[name] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    beta = 2000
+    cfg = config.load(None, [f"candidates.clamps={nc}", f"quality.measure={measure}", f"quality.beta={beta}",
+                             "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
+                             "quality.sample_size=20000"])
+    windows, summary = quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
+    values = {w.name: _all_values(w.points, nc, 20, 0.05, measure) for w in windows}
+    v_max = max(v.max() for v, _ in values.values())
+    v_hi = min(v.max() for v, _ in values.values())
+    assert summary.v_max == pytest.approx(v_max, rel=1e-12)
+    assert summary.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
+    thresholds = []
+    for w in windows:
+        v, idx = values[w.name]
+        top = np.sort(v[v <= v_hi * (1 + 1e-10)])[::-1]
+        thr = top[beta - 1] if len(top) > beta else top[-1]
+        while (top >= thr).sum() > beta:
+            thr = top[top > thr].min()
+        assert w.v_min_part == pytest.approx(thr, rel=1e-12)
+        thresholds.append(thr)
+        # the window's grasps are exactly numpy's subsets in [threshold, v_hi]
+        keep = quality.in_window(w.values, summary, w.name)
+        got = {tuple(sorted(s)) for s in w.subsets[keep].tolist()}
+        want = {tuple(s) for s in idx[(v >= summary.v_min * (1 - 1e-12)) & (v <= v_hi * (1 + 1e-10))].tolist()}
+        assert got == want, w.name
+    assert summary.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+
+
+def test_kernel_passes_agree_with_numpy_on_every_subset():
+    rng = np.random.default_rng(9)
+    pts = rng.normal(size=(24, 3)) * [100, 60, 10]
+    pts = np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+    for nc in (4, 5, 6):
+        v, idx = _all_values(pts, nc, 5.0, 0.05, "paper")
+        assert subsets.max_pass(pts, nc, 5.0, 0.05, 0, -1.0) == pytest.approx(v.max(), rel=1e-12)
+        lo, hi = np.quantile(v, 0.9), v.max() * (1 + 1e-9)
+        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, 0, lo, hi, 64)
+        assert hist.sum() == ((v >= lo) & (v <= hi)).sum()
+        cap = hist[:, 40:].sum(axis=1, dtype=np.int64)
+        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, 0, lo, hi, 64, 40,
+                                                np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
+        assert np.array_equal(counts, cap)
+        assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
+
+
+def _grasp(rng, nc):
+    p = np.column_stack([rng.uniform(0, 500, nc), rng.uniform(0, 300, nc), rng.uniform(-40, 40, nc)])
+    n = rng.normal(size=(nc, 3)) + [0, 0, 2]
+    return p, n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("nc", [4, 5])
+def test_features_invariant_under_rigid_motion_face_shuffle_relabelling_and_axis_sign(nc):
+    rng = np.random.default_rng(nc)
+    for _ in range(50):
+        p, n = _grasp(rng, nc)
+        faces = rng.permutation(100)[:nc]
+        one = features.canonical_n(p, n, faces, np.arange(nc)[None, :], 0.05)
+        perm = rng.permutation(nc)
+        r, t = rotation(rng), rng.uniform(-800, 800, 3)
+        q = (p @ r.T + t)[perm]
+        m = (n @ r.T)[perm] * rng.choice([-1.0, 1.0], size=(nc, 1))
+        two = features.canonical_n(q, m, faces[perm], np.arange(nc)[None, :], 0.05)
+        assert np.array_equal(faces[one[0][0]], faces[perm][two[0][0]])    # the same contacts, same order
+        for a, b in zip(one[1:4], two[1:4]):                             # sides, distances, chirality
+            assert np.allclose(a, b, rtol=1e-9, atol=1e-9)
+        polar = np.radians(one[4][0, 0::2])
+        az1, az2 = np.radians(one[4][0, 1::2]), np.radians(two[4][0, 1::2])
+        u1 = np.stack([np.sin(polar) * np.cos(az1), np.sin(polar) * np.sin(az1), np.cos(polar)], 1)
+        p2 = np.radians(two[4][0, 0::2])
+        u2 = np.stack([np.sin(p2) * np.cos(az2), np.sin(p2) * np.sin(az2), np.cos(p2)], 1)
+        assert (np.abs((u1 * u2).sum(axis=1)) > 1 - 1e-9).all()
+
+
+def test_a_mirror_image_is_a_different_gripper():
+    p = np.array([[0, 0, 0], [400, 0, 0], [100, 300, 0], [250, 150, 90.0]])
+    n = np.tile([0, 0, 1.0], (4, 1))
+    one = features.canonical_n(p, n, np.arange(4), np.arange(4)[None, :], 0.05)
+    two = features.canonical_n(p * [1, 1, -1], n, np.arange(4), np.arange(4)[None, :], 0.05)
+    assert np.allclose(one[2], two[2]) and one[3][0, 0] == -two[3][0, 0] != 0
+
+
+def _admissible_labellings(p, ratio):
+    """Brute force: every labelling whose greedy choices (largest spread, then largest
+    distance sum to the contacts before) are within ``ratio`` of the best at each step."""
+    from itertools import permutations
+
+    d = np.linalg.norm(p[:, None] - p[None, :], axis=2)
+    count = 0
+    for lab in permutations(range(len(p))):
+        ok = True
+        for m in range(len(p)):
+            rest = lab[m:]
+            key = {c: (d[c].sum() if m == 0 else d[c, list(lab[:m])].sum()) for c in rest}
+            ok &= key[lab[m]] * ratio >= max(key.values())
+        count += ok
+    return count
+
+
+def test_views_are_the_admissible_labellings_and_only_near_ties_open_them():
+    """A rectangle's corners have 8 views, a regular pentagon's 40 (of 120); random
+    grasps as many as the brute force of the rule."""
+    rng = np.random.default_rng(1)
+    t = 2 * np.pi * np.arange(5) / 5
+    cases = [(np.array([[0, 0, 0], [400, 0, 0], [400, 250, 0], [0, 250, 0.0]]), 8),
+             (250 * np.column_stack([np.cos(t), np.sin(t), np.zeros(5)]), 40)]
+    cases += [(_grasp(rng, nc)[0], None) for nc in (4, 5, 6) for _ in range(6)]
+    ratio = 1.05 / 0.95
+    for p, want in cases:
+        nc = len(p)
+        n = np.tile([0, 0, 1.0], (nc, 1))
+        order = features.canonical_n(p, n, np.arange(nc), np.arange(nc)[None, :], 0.05)[0]
+        cand, view, *_ = features.views_n(p, n, order, ratio, 0.05)
+        assert view[0] == 0 and len(set(view.tolist())) == len(view)
+        assert len(cand) == _admissible_labellings(p[order[0]], ratio)
+        if want is not None:
+            assert len(cand) == want
+
+
+def _cfg(nc, *more):
+    return config.load(None, [f"candidates.clamps={nc}", "matches.distance_tolerance=0.05",
+                              "matches.friction=0.7", *more])
+
+
+@pytest.mark.parametrize("nc", [4, 5])
+def test_full_join_equals_brute_force_for_n_clamps(tmp_path, nc):
+    rng = np.random.default_rng(20 + nc)
+    got, want, con, stats, _, views = join_and_brute_force_n(
+        family_n(rng, nc), rng, _cfg(nc, "matches.mode=full"), tmp_path, q_decimals=2)
+    assert stats["searched"] == "all"
+    assert len(want) > 150, "the family should produce many matches"
+    assert set(got) == set(want)
+    for key, (cand, q) in want.items():
+        assert got[key][0] == cand and got[key][1] == pytest.approx(q), key
+    # the symmetric base needed non-canonical views, and the views stayed few
+    assert con.execute("select count(*) from matches where match_view <> 0").fetchone()[0] > 0
+    assert views < 360 * math.factorial(nc) / 6, views        # far from all n! relabellings
+
+
+def test_cover_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_path):
+    rng = np.random.default_rng(31)
+    fam = family_n(rng, 4, per_part=200)
+    got, want, _, stats, qs, _ = join_and_brute_force_n(fam, rng, _cfg(4), tmp_path, q_decimals=2)
+    assert best_common(want, qs, list(fam)) is not None
+    assert best_common(got, qs, list(fam)) == best_common(want, qs, list(fam))
