@@ -49,7 +49,8 @@ def search_depth(d):
 
 def run_family(folder, out, cfg, log):
     t = time.perf_counter()
-    row = {"family": folder.name, "parts": 0, "status": "failed", "grasps": 0, "common": False,
+    row = {"family": folder.name, "parts": 0, "clamps": cfg["candidates"]["clamps"], "status": "failed", "grasps": 0,
+           "common": False,
            "search": None, "seconds": 0.0, "error": None, "out": str(out)}
     try:
         row["parts"] = len(parts.discover(folder))
@@ -98,15 +99,16 @@ def main(argv=None):
     for folder in found:
         rows.append(run_family(folder, out / store.part_dir(folder.name)[5:], cfg, log))
         r = rows[-1]
-        print(f"{r['family']}: {r['status']}, {r['parts']} parts, {r['grasps']} grasps, "
+        print(f"{r['family']}: {r['status']}, {r['parts']} parts, {r['grasps']} grasps of {r['clamps']} clamps, "
               + (f"{r['search']}, " if r["search"] else "")
               + f"{r['seconds']:.1f} s" + (f" ({r['error']})" if r["error"] else ""), flush=True)
-    table = {k: [r[k] for r in rows] for k in ("family", "parts", "status", "grasps", "common", "search",
+    table = {k: [r[k] for r in rows] for k in ("family", "parts", "clamps", "status", "grasps", "common", "search",
                                                "seconds", "error", "out")}
     import pyarrow as pa
 
     store.write_table(pa.table(table, schema=pa.schema([
-        ("family", pa.string()), ("parts", pa.int64()), ("status", pa.string()), ("grasps", pa.int64()),
+        ("family", pa.string()), ("parts", pa.int64()), ("clamps", pa.int64()), ("status", pa.string()),
+        ("grasps", pa.int64()),
         ("common", pa.bool_()), ("search", pa.string()), ("seconds", pa.float64()), ("error", pa.string()), ("out", pa.string())])),
         out / "nightly.parquet")
     store.write_text(json.dumps(rows, indent=2), out / "nightly.json")

@@ -145,3 +145,52 @@ def write_flange_family(folder):
         trimesh.Trimesh(v, f, process=False).export(path)
         paths.append(path)
     return paths
+
+
+# --- the n-clamp test family (candidates.clamps = 4) ------------------------------------
+# Three bent plates share all four corner squares (the planted 4-clamp grasp: one clamp
+# per corner); their outlines differ in between: a hole, a window with a notch, and slots
+# cut into the middle of every edge.
+CORNER4_SHAPES = {
+    "corners_hole": lambda x, y: (x - 200) ** 2 + (y - 150) ** 2 > 70 ** 2,
+    "corners_window": lambda x, y: ~((x > 110) & (x < 290) & (y > 90) & (y < 210))
+                                   & ~((y > 250) & (x > 170) & (x < 250)),
+    "corners_slots": lambda x, y: ~((abs(x - 200) < 40) & ((y < 60) | (y > HEIGHT - 60)))
+                                  & ~((abs(y - 150) < 30) & ((x < 80) | (x > WIDTH - 80))),
+}
+
+
+def _all_corners(x, y):
+    c = CORNER
+    return ((x < c) | (x > WIDTH - c)) & ((y < c) | (y > HEIGHT - c))
+
+
+def corner_plate(name, pitch=PITCH):
+    """Mesh of one part of :data:`CORNER4_SHAPES` (its outline plus the four corners).
+
+    Returns
+    -------
+    vertices : (v, 3) float64
+    faces : (f, 3) int64
+    """
+    inside = CORNER4_SHAPES[name]
+    return sheet(lambda x, y: inside(x, y) | _all_corners(x, y), WIDTH, HEIGHT, pitch, bend)
+
+
+def write_corner_family(folder, rotate=None):
+    """Write the n-clamp test family as STL files; ``rotate`` maps a part name to a 4 x 4
+    rigid transform applied to its mesh. Returns the paths."""
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in CORNER4_SHAPES:
+        v, f = corner_plate(name)
+        mesh = trimesh.Trimesh(v, f, process=False)
+        if rotate and name in rotate:
+            mesh.apply_transform(rotate[name])
+        path = folder / f"{name}.stl"
+        mesh.export(path)
+        paths.append(path)
+    return paths

@@ -327,6 +327,7 @@ def _result(ctx):
     counts = dict(ctx.con().execute("select part, count(*) from candidates group by part").fetchall())
     return {
         "parts": ctx.names,
+        "clamps": quality.clamps(ctx.cfg),
         "common": ctx.chosen["common"],
         "grasps": len(ctx.doc["grasps"]),
         "grasps_common_to_all": ctx.chosen["n_common"],

@@ -181,3 +181,68 @@ def test_cover_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_pat
     got, want, _, stats, qs, _ = join_and_brute_force_n(fam, rng, _cfg(4), tmp_path, q_decimals=2)
     assert best_common(want, qs, list(fam)) is not None
     assert best_common(got, qs, list(fam)) == best_common(want, qs, list(fam))
+
+
+def _corner_of(p):
+    """Which corner square of the example plates a point (plate frame) lies in, or None."""
+    from pipeline import examples as ex
+
+    c = ex.CORNER
+    sx = 0 if p[0] < c else 1 if p[0] > ex.WIDTH - c else None
+    sy = 0 if p[1] < c else 1 if p[1] > ex.HEIGHT - c else None
+    return None if sx is None or sy is None else (sx, sy)
+
+
+@pytest.fixture(scope="module")
+def corner_runs(tmp_path_factory):
+    """The planted 4-corner family run with 4 clamps, as made and with one part rotated."""
+    import json
+
+    from pipeline import examples, run
+
+    tilt = rotation(np.random.default_rng(8))
+    moved = np.eye(4)
+    moved[:3, :3], moved[:3, 3] = tilt, [250.0, -900.0, 40.0]
+    out = {}
+    for label, rotate in (("as made", None), ("rotated", {"corners_slots": moved})):
+        folder = tmp_path_factory.mktemp("corners")
+        examples.write_corner_family(folder / "parts", rotate=rotate)
+        cfg = config.load(None, ["candidates.clamps=4", "quality.beta=20000"])
+        result = run.run(folder / "parts", folder / "run", cfg, log=lambda m: None)
+        result["folder"] = folder / "run"
+        out[label] = (result, json.loads((folder / "run" / "design.json").read_text()), rotate or {})
+    return out
+
+
+@pytest.mark.parametrize("label", ["as made", "rotated"])
+def test_the_planted_4_clamp_grasp_is_found_and_verified(corner_runs, label):
+    result, doc, rotate = corner_runs[label]
+    assert doc["common"] and len(doc["grasps"]) == 1
+    g = doc["grasps"][0]
+    assert sorted(g["parts"]) == ["corners_hole", "corners_slots", "corners_window"]
+    assert len(g["contacts"]) == 4 and len(g["axes"]) == 4
+    assert result["verified_placements"] == 3
+    for name, pl in g["placements"].items():
+        pts = np.array(pl["points"])
+        if name in rotate:                          # back to the plate's own frame
+            t = np.linalg.inv(rotate[name])
+            pts = pts @ t[:3, :3].T + t[:3, 3]
+        assert sorted(_corner_of(p) for p in pts) == [(0, 0), (0, 1), (1, 0), (1, 1)], name
+        assert len(pl["distance_error"]) == 6 and max(abs(e) for e in pl["distance_error"]) <= 0.05
+
+
+def test_four_clamp_design_table_has_a_row_per_clamp(corner_runs):
+    import pyarrow.parquet as pq
+
+    result, doc, _ = corner_runs["as made"]
+    rows = pq.read_table(result["folder"] / "design.parquet").to_pydict()
+    assert result["clamps"] == 4
+    assert sorted(set(rows["clamp"])) == [0, 1, 2, 3] and len(rows["clamp"]) == 12
+
+
+@pytest.mark.parametrize("value", ["2", "7"])
+def test_a_clamp_count_out_of_range_names_the_key_and_the_range(value):
+    from pipeline.errors import InputError
+
+    with pytest.raises(InputError, match=r"candidates.clamps = .*from 3 to 6"):
+        config.load(None, [f"candidates.clamps={value}"])

@@ -26,6 +26,7 @@ OTHER = {
     "quality.descent_per_cell": 2,
     "quality.descent_seconds": 100.0,
     "quality.descent_candidates": 1000,
+    "candidates.clamps": 4,
     "candidates.min_clamp_spacing": 60.0,
     "candidates.min_height_ratio": 0.1,
     "candidates.max_memory_gib": 5.0,
