@@ -246,19 +246,19 @@ def _candidates(ctx):
         ctx.log("candidates: the window is complete in the run folder; enumerating its grasps again")
         ctx.windows, _ = quality.window(ctx.bands, ctx.cfg, np.random.default_rng(ctx.cfg["quality"]["seed"]),
                                         log=lambda m: None)
-    cand_tables, view_tables = {}, {}
-    for w in ctx.windows:
-        cand_tables[w.name], view_tables[w.name] = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
-        w.subsets = w.values = w.hist = None
-        ctx.log(f"candidates: part {w.name}: {cand_tables[w.name].num_rows:,} in the window")
-    ctx.windows = None
     ctx.before_writing()
-    # the two tables are written side by side (pyarrow releases the GIL)
-    with ThreadPoolExecutor(2) as pool:
-        jobs = [pool.submit(store.write_partitioned, cand_tables, ctx.out / "candidates", "lz4"),
-                pool.submit(store.write_partitioned, view_tables, ctx.out / "features", "lz4")]
-        for job in jobs:
-            job.result()
+    # each part's two tables are written side by side (pyarrow releases the GIL), then
+    # freed before the next part is built: one part's feature views in memory at a time
+    with store.partitioned(ctx.out / "candidates", "lz4") as put_cand, \
+            store.partitioned(ctx.out / "features", "lz4") as put_view, ThreadPoolExecutor(2) as pool:
+        for w in ctx.windows:
+            cand, view = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
+            w.subsets = w.values = w.hist = None
+            ctx.log(f"candidates: part {w.name}: {cand.num_rows:,} in the window, {view.num_rows:,} feature views")
+            for job in [pool.submit(put_cand, w.name, cand), pool.submit(put_view, w.name, view)]:
+                job.result()
+            del cand, view
+    ctx.windows = None
     return {}
 
 

@@ -76,26 +76,26 @@ def write_text(text, path):
     return write_bytes(text.encode(), path)
 
 
-def write_partitioned(tables, folder, compression="zstd"):
-    """Write one Parquet file per part: ``folder/part=<name>/data.parquet``.
+@contextlib.contextmanager
+def partitioned(folder, compression="zstd"):
+    """Yield ``put(name, table)``, which writes one part's Parquet file
+    ``folder/part=<name>/data.parquet`` into a temporary folder; on success the folder
+    replaces ``folder`` as a whole (no stale part survives), else it is removed. A stage
+    puts each part as soon as it is built, so only one part's table is held at a time.
 
-    Parameters
-    ----------
-    tables : dict of str -> pyarrow.Table
-        Per-part tables; each should carry its own ``part`` column.
-    folder : Path
-        Stage folder; replaced as a whole, so no stale part survives.
-    compression : str
-        Parquet codec (``lz4`` writes the large candidate tables about twice as fast
-        as ``zstd``, for files about 25 % larger).
+    ``compression``: the Parquet codec (``lz4`` writes the large candidate tables about
+    twice as fast as ``zstd``, for files about 25 % larger).
     """
     folder = Path(folder)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix="." + folder.name + "."))
+
+    def put(name, table):
+        sub = tmp / part_dir(name)
+        sub.mkdir()
+        pq.write_table(table, sub / "data.parquet", compression=compression)
+
     try:
-        for name, table in tables.items():
-            sub = tmp / part_dir(name)
-            sub.mkdir()
-            pq.write_table(table, sub / "data.parquet", compression=compression)
+        yield put
         if folder.exists():
             old = folder.with_name("." + folder.name + ".old")
             shutil.rmtree(old, ignore_errors=True)
@@ -106,6 +106,15 @@ def write_partitioned(tables, folder, compression="zstd"):
             os.replace(tmp, folder)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_partitioned(tables, folder, compression="zstd"):
+    """Write one Parquet file per part (``tables``: name -> pyarrow.Table, each with its
+    own ``part`` column) into stage folder ``folder``, replaced as a whole (:func:`partitioned`)."""
+    folder = Path(folder)
+    with partitioned(folder, compression) as put:
+        for name, table in tables.items():
+            put(name, table)
     return folder
 
 
