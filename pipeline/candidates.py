@@ -18,6 +18,9 @@ import pyarrow as pa
 
 from . import features, quality
 
+VIEW_CHUNK = 1 << 18   # candidates whose feature views are built at once
+
+
 def bin_width(cfg):
     """Log-width of a side bin: a candidate's match range split in ``matches.bins_per_range``."""
     tol = cfg["matches"]["distance_tolerance"]
@@ -79,7 +82,10 @@ def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
 
     Returns
     -------
-    candidates, views : pyarrow.Table
+    candidates : pyarrow.Table
+    views : iterator of pyarrow.Table
+        The feature views, :data:`VIEW_CHUNK` candidates at a time (a part's views can
+        outnumber its candidates several times; they are built as they are written).
     """
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]
@@ -107,13 +113,20 @@ def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
     cand["q"] = q
     cand["v"] = values
     cand.update(_feature_columns(sides, angles, h, *further))
-    if nc == 3:
-        vc, vv, vs, va = features.views(pts, nrm, order, sides, ratio)
-        vfurther = ()
-    else:
-        vc, vv, vs, vd, vch, va = features.views_n(pts, nrm, order, ratio, tol)
-        vfurther = (vd, vch)
-    view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
-            "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
-    view.update(_feature_columns(vs, va, h, *vfurther))
-    return pa.table(cand), pa.table(view)
+
+    def views():
+        for a in range(0, max(n, 1), VIEW_CHUNK):
+            part_order = order[a:a + VIEW_CHUNK]
+            if nc == 3:
+                vc, vv, vs, va = features.views(pts, nrm, part_order, sides[a:a + VIEW_CHUNK], ratio)
+                vfurther = ()
+            else:
+                vc, vv, vs, vd, vch, va = features.views_n(pts, nrm, part_order, ratio, tol)
+                vfurther = (vd, vch)
+            vc = vc + a
+            view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
+                    "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
+            view.update(_feature_columns(vs, va, h, *vfurther))
+            yield pa.table(view)
+
+    return pa.table(cand), views()

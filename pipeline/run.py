@@ -254,9 +254,9 @@ def _candidates(ctx):
         for w in ctx.windows:
             cand, view = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
             w.subsets = w.values = w.hist = None
-            ctx.log(f"candidates: part {w.name}: {cand.num_rows:,} in the window, {view.num_rows:,} feature views")
             for job in [pool.submit(put_cand, w.name, cand), pool.submit(put_view, w.name, view)]:
                 job.result()
+            ctx.log(f"candidates: part {w.name}: {cand.num_rows:,} in the window")
             del cand, view
     ctx.windows = None
     return {}

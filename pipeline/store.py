@@ -55,12 +55,30 @@ def atomic(path):
             tmp.unlink()
 
 
-def write_table(table, path):
-    """Write a pyarrow Table (or dict of columns) to Parquet at ``path`` atomically."""
-    if not isinstance(table, pa.Table):
+def _write(table, path, compression):
+    """A pyarrow Table, a dict of columns, or an iterator of Tables of one schema (written
+    as they come, one row group or more each) to the Parquet file ``path``."""
+    if isinstance(table, (dict, pa.RecordBatchReader)):
         table = pa.table(table)
+    if isinstance(table, pa.Table):
+        pq.write_table(table, path, compression=compression)
+        return
+    writer = None
+    try:
+        for chunk in table:
+            if writer is None:
+                writer = pq.ParquetWriter(path, chunk.schema, compression=compression)
+            writer.write_table(chunk)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def write_table(table, path):
+    """Write a pyarrow Table (a dict of columns, or an iterator of Tables of one schema) to
+    Parquet at ``path`` atomically."""
     with atomic(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        _write(table, tmp, "zstd")
     return Path(path)
 
 
@@ -92,7 +110,7 @@ def partitioned(folder, compression="zstd"):
     def put(name, table):
         sub = tmp / part_dir(name)
         sub.mkdir()
-        pq.write_table(table, sub / "data.parquet", compression=compression)
+        _write(table, sub / "data.parquet", compression)
 
     try:
         yield put

@@ -282,6 +282,7 @@ def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
                 "nz": nrm[:, 2], "face": np.arange(len(pts))}
         q = np.sort(rng.uniform(0.5, 1.0, c).round(q_decimals))[::-1]
         cand, view = candidates.tables(name, np.arange(nc * c).reshape(c, nc), q, band, Summary, cfg)
+        view = pa.concat_tables(list(view))
         tables[name] = view
         views += view.num_rows
         faces = np.column_stack([cand.column(f"face_{k}").to_numpy() for k in range(nc)])
