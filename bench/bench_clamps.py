@@ -27,11 +27,19 @@ SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
 
 
-def _pipeline(parts, config, sets, out):
+def _pipeline(parts, config, sets, out, limit=None):
+    """One run in a fresh process; with ``limit`` (s) a run past it is stopped and
+    reported as ``{"timed_out": stage}``, the first stage it had not finished."""
     cmd = [str(ROOT / ".venv/bin/python"), "-m", "pipeline", "run", str(parts), "--config", str(config),
            "--out", str(out), "--quiet"] + [a for s in sets for a in ("--set", s)]
     t = time.perf_counter()
-    rc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
+    try:
+        rc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            timeout=limit).returncode
+    except subprocess.TimeoutExpired:
+        done = json.loads((out / "manifest.json").read_text()).get("stages", {})
+        from pipeline.run import STAGES
+        return {"timed_out": next(s.name for s in STAGES if s.name not in done), "limit": limit}
     wall = time.perf_counter() - t
     r = json.loads((out / "run.json").read_text())
     return {"rc": rc, "wall": wall, "seconds": r["seconds"], "candidates": r["candidates"],
@@ -69,15 +77,20 @@ def doors4(repeat):
     return out
 
 
-def families(repeat):
+def families(repeat, limit):
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for fam in ("step3", "brackets3"):
             for n in (3, 4, 5, 6):
+                label = f"{fam}, configs/default.toml, candidates.clamps={n}"
                 runs = [_pipeline(SHARED / "parts" / fam, ROOT / "configs/default.toml", [f"candidates.clamps={n}"],
-                                  Path(tmp) / f"{fam}-{n}-{i}") for i in range(repeat)]
+                                  Path(tmp) / f"{fam}-{n}-{i}", limit) for i in range(repeat)]
+                if any("timed_out" in r for r in runs):
+                    out[f"{fam} default n={n}"] = runs[0]
+                    print(f"{label}: stopped after {limit} s in stage {runs[0]['timed_out']}", flush=True)
+                    continue
                 out[f"{fam} default n={n}"] = m = _median_runs(runs)
-                _print_run(f"{fam}, configs/default.toml, candidates.clamps={n}", m)
+                _print_run(label, m)
     return out
 
 
@@ -122,10 +135,11 @@ def main(argv=None):
     ap.add_argument("what", choices=("doors4", "families", "curve"))
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
+    ap.add_argument("--limit", type=float, default=900, help="families: seconds a run may take")
     a = ap.parse_args(argv)
     if not (SHARED / "parts").is_dir():
         sys.exit(f"{SHARED}/parts is absent")
-    res = {"doors4": lambda: doors4(a.repeat), "families": lambda: families(a.repeat),
+    res = {"doors4": lambda: doors4(a.repeat), "families": lambda: families(a.repeat, a.limit),
            "curve": lambda: curve(a.repeat, a.beta)}[a.what]()
     path = ROOT / "bench/out/clamps.json"
     path.parent.mkdir(exist_ok=True)

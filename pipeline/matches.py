@@ -2,7 +2,9 @@
 
 Two grasps match when, under one admissible labelling, every side of the other is
 within ``+-tol`` of the reference's and every clamp axis lies within the friction
-cone (half-angle ``atan(mu)``) of the reference's, in the grasp frame. For a reference
+cone (half-angle ``atan(mu)``) of the reference's, in the grasp frame; for n >= 4 clamps
+the same holds for every further contact's distances and axis, and no further contact
+lies on the other side of the reference plane (``further_match``). For a reference
 grasp and another part the join gives its best match: the matching member with the
 highest q (ties: the smaller candidate id), or none.
 

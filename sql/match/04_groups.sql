@@ -1,6 +1,8 @@
 -- matches, step 4, groups: per group of references, the bins it reaches, the union of
 -- its members' match boxes (low_k..high_k, widened by 1e-9 so rounding only keeps a
--- member) and the range of each clamp axis's polar angle over its grasps.
+-- member) and the range of each clamp axis's polar angle over its grasps; for n >= 4
+-- clamps also the union of the ranges of its grasps' further_sum (the sum of the further
+-- distances: a match has every one within +-tol, so its sum too; null for n = 3).
 -- input table: refs; parameter: $tol
 select
     group_id, part,
@@ -11,6 +13,8 @@ select
     min(side_0) * (1 - $tol) * (1 - 1e-9) as low_0, max(side_0) * (1 + $tol) * (1 + 1e-9) as high_0,
     min(side_1) * (1 - $tol) * (1 - 1e-9) as low_1, max(side_1) * (1 + $tol) * (1 + 1e-9) as high_1,
     min(side_2) * (1 - $tol) * (1 - 1e-9) as low_2, max(side_2) * (1 + $tol) * (1 + 1e-9) as high_2,
+    min(further_sum) * (1 - $tol) * (1 - 1e-9) as further_low,
+    max(further_sum) * (1 + $tol) * (1 + 1e-9) as further_high,
     min(polar_0) as polar_lo_0, max(polar_0) as polar_hi_0,
     min(polar_1) as polar_lo_1, max(polar_1) as polar_hi_1,
     min(polar_2) as polar_lo_2, max(polar_2) as polar_hi_2

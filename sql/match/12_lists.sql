@@ -14,7 +14,7 @@ with wanted as (
 cells as (
     select
         w.group_id, w.match_part, w.core_top,
-        g.low_0, g.high_0, g.low_1, g.high_1, g.low_2, g.high_2,
+        g.low_0, g.high_0, g.low_1, g.high_1, g.low_2, g.high_2, g.further_low, g.further_high,
         g.polar_lo_0, g.polar_hi_0, g.polar_lo_1, g.polar_hi_1, g.polar_lo_2, g.polar_hi_2,
         x.bin_0, x.bin_1, x.bin_2
     from wanted as w
@@ -36,7 +36,7 @@ select
     c.group_id, c.match_part,
     m.member_order,
     m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
-    m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth,
+    m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_sum,
     row_number() over (partition by c.group_id, c.match_part order by m.member_order) as list_rank
 from useful as c
 join members as m
@@ -46,5 +46,6 @@ where (case when $level = 1 then c.core_top is null or m.member_order <= c.core_
   and m.side_0 between c.low_0 and c.high_0
   and m.side_1 between c.low_1 and c.high_1
   and m.side_2 between c.low_2 and c.high_2
+  and (c.further_low is null or m.further_sum between c.further_low and c.further_high)
   and axes_within(c.polar_lo_0, c.polar_hi_0, c.polar_lo_1, c.polar_hi_1, c.polar_lo_2, c.polar_hi_2,
                   m.polar_0, m.polar_0, m.polar_1, m.polar_1, m.polar_2, m.polar_2, $cone_deg)
