@@ -47,8 +47,9 @@ def _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, a0, a1, a2):
 
 
 @njit(cache=True, inline="always")
-def _features(points, normals, l0, l1, l2, out, w):
-    """Angles of labelled contacts ``l0, l1, l2`` into ``out[w, 0:6]`` (allocation free)."""
+def _frame_rows(points, l0, l1, l2):
+    """The grasp frame's rows ex, ey, ez of labelled contacts ``l0, l1, l2`` (x along
+    ``p_0 -> p_1``, z along ``(p_1 - p_0) x (p_2 - p_0)``), as nine floats."""
     dx0 = points[l1, 0] - points[l0, 0]
     dx1 = points[l1, 1] - points[l0, 1]
     dx2 = points[l1, 2] - points[l0, 2]
@@ -65,6 +66,13 @@ def _features(points, normals, l0, l1, l2, out, w):
     ey0 = ez1 * ex2 - ez2 * ex1
     ey1 = ez2 * ex0 - ez0 * ex2
     ey2 = ez0 * ex1 - ez1 * ex0
+    return ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2
+
+
+@njit(cache=True, inline="always")
+def _features(points, normals, l0, l1, l2, out, w):
+    """Angles of labelled contacts ``l0, l1, l2`` into ``out[w, 0:6]`` (allocation free)."""
+    ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2 = _frame_rows(points, l0, l1, l2)
     k = 0
     for lab in (l0, l1, l2):
         p, a = _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2,
@@ -213,11 +221,6 @@ from itertools import permutations as _permutations
 PERMS_N = {n: np.array(list(_permutations(range(n))), dtype=np.int64) for n in range(4, 7)}
 
 
-def further_count(n):
-    """(further distances, further contacts) of an n-clamp grasp: C(n, 2) - 3 and n - 3."""
-    return n * (n - 1) // 2 - 3, n - 3
-
-
 @njit(cache=True, inline="always")
 def _keys(dm, lab, m, used, out):
     """Greedy key of every unused contact c at position m (``dm`` the distance matrix):
@@ -261,22 +264,7 @@ def _features_n(points, normals, lab, tol, sides, dist, chir, angles, w):
         for j in range(k):
             dist[w, e] = _dist(points, lab[k], lab[j])
             e += 1
-    dx0 = points[l1, 0] - points[l0, 0]
-    dx1 = points[l1, 1] - points[l0, 1]
-    dx2 = points[l1, 2] - points[l0, 2]
-    d20 = points[l2, 0] - points[l0, 0]
-    d21 = points[l2, 1] - points[l0, 1]
-    d22 = points[l2, 2] - points[l0, 2]
-    nx = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
-    ex0, ex1, ex2 = dx0 / nx, dx1 / nx, dx2 / nx
-    z0 = dx1 * d22 - dx2 * d21
-    z1 = dx2 * d20 - dx0 * d22
-    z2 = dx0 * d21 - dx1 * d20
-    nz = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
-    ez0, ez1, ez2 = z0 / nz, z1 / nz, z2 / nz
-    ey0 = ez1 * ex2 - ez2 * ex1
-    ey1 = ez2 * ex0 - ez0 * ex2
-    ey2 = ez0 * ex1 - ez1 * ex0
+    ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2 = _frame_rows(points, l0, l1, l2)
     for k in range(nc):
         lk = lab[k]
         p, a = _axis(ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2,

@@ -37,7 +37,6 @@ from numba import njit, prange
 
 from .kernels import BLOCK, FASTMATH, SLACK, _block_boxes, _is_sorted, _row_of, _suffix_boxes
 
-MAX_CLAMPS = 6
 MODE_MAX, MODE_COUNT, MODE_FILL = 0, 1, 2
 
 
