@@ -1,5 +1,7 @@
 -- matches, step 14 (one round), hits: for every open probe, the first member of its
 -- list within ranks $lo..$hi that passes the exact test; that member is its best match.
+-- For n >= 4 clamps the further distances' sums are compared first (a scalar: every
+-- further distance within +-tol puts the sum within +-tol, with 1e-9 for rounding).
 -- input tables: open, refs, lists; parameters: $lo, $hi, $tol, $cos_cone
 select o.part, o.candidate, o.match_part, min(l.member_order) as member_order
 from open as o
@@ -11,7 +13,7 @@ where grasp_match(
     r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
     l.side_0, l.side_1, l.side_2, l.polar_0, l.azimuth_0, l.polar_1, l.azimuth_1, l.polar_2, l.azimuth_2,
     $tol, $cos_cone)
-  and (r.further_sum is null or abs(l.further_sum - r.further_sum) <= $tol * r.further_sum)
+  and (r.further_sum is null or abs(l.further_sum - r.further_sum) <= $tol * r.further_sum * (1 + 1e-9))
   and further_match(r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth,
                     l.further_dist, l.further_chirality, l.further_polar, l.further_azimuth, $tol, $cos_cone)
 group by all
