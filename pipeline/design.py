@@ -36,10 +36,9 @@ def _pair_distances(p):
     return np.linalg.norm(p[ij[:, 0]] - p[ij[:, 1]], axis=1)
 
 
-def clamp_distance_error(errors, k):
+def clamp_distance_error(errors, k, n):
     """The signed relative error of largest magnitude among clamp ``k``'s distances to the
-    other clamps (``errors``: one per pair, :func:`pipeline.features.pairs` order)."""
-    n = (1 + math.isqrt(1 + 8 * len(errors))) // 2       # len(errors) = C(n, 2)
+    other ``n - 1`` clamps (``errors``: one per pair, :func:`pipeline.features.pairs` order)."""
     ij = features.pairs(n)
     mine = [e for e, (a, b) in zip(errors, ij) if k in (a, b)]
     return max(mine, key=abs)
@@ -164,7 +163,7 @@ def table(doc):
                     rows[a].append(v)
                 for a, v in zip(("approach_x", "approach_y", "approach_z"), pl["approach"][k]):
                     rows[a].append(v)
-                rows["distance_error"].append(clamp_distance_error(pl["distance_error"], k))
+                rows["distance_error"].append(clamp_distance_error(pl["distance_error"], k, len(g["contacts"])))
                 rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
                 rows["approach_spread_deg"].append(g["approach_spread_deg"][k])
                 rows["rotary_dof"].append(g["rotary_dof"][k])

@@ -15,6 +15,8 @@ relabelling under which two grasps can match is such a view of the matched grasp
 joining the canonical view (view 0) of one grasp against every view of the others is
 exact even when two sides are within tolerance of each other.
 """
+from itertools import permutations
+
 import numpy as np
 from numba import njit, prange
 
@@ -216,9 +218,7 @@ def frame(p):
 # distances), is within ``+-tol`` of the reference's, whose choices are exact: that
 # labelling is such a view. Only near-ties open views: a rectangle's four corners have 8
 # (not 24), a regular pentagon's 40 (not 120).
-from itertools import permutations as _permutations
-
-PERMS_N = {n: np.array(list(_permutations(range(n))), dtype=np.int64) for n in range(4, 7)}
+PERMS_N = {n: np.array(list(permutations(range(n))), dtype=np.int64) for n in range(4, 7)}
 
 
 @njit(cache=True, inline="always")
@@ -278,6 +278,14 @@ def _features_n(points, normals, lab, tol, sides, dist, chir, angles, w):
             chir[w, k - 3] = 0 if abs(h) <= tol * near else (1 if h > 0 else -1)
 
 
+@njit(cache=True)
+def _feature_arrays(rows, nc):
+    """The feature outputs of ``rows`` n-clamp grasps or views: sides (rows, 3), further
+    distances (rows, C(n, 2) - 3), chirality (rows, n - 3) int8, angles (rows, 2 n)."""
+    return (np.empty((rows, 3)), np.empty((rows, nc * (nc - 1) // 2 - 3)),
+            np.empty((rows, nc - 3), dtype=np.int8), np.empty((rows, 2 * nc)))
+
+
 @njit(parallel=True, cache=True)
 def canonical_n(points, normals, faces, grasps, tol):
     """Canonical order and features of every n-clamp candidate (n = ``grasps.shape[1]``).
@@ -294,10 +302,7 @@ def canonical_n(points, normals, faces, grasps, tol):
     """
     c, nc = grasps.shape
     order = np.empty((c, nc), dtype=np.int64)
-    sides = np.empty((c, 3))
-    dist = np.empty((c, nc * (nc - 1) // 2 - 3))
-    chir = np.empty((c, nc - 3), dtype=np.int8)
-    angles = np.empty((c, 2 * nc))
+    sides, dist, chir, angles = _feature_arrays(c, nc)
     for r in prange(c):
         dm = np.empty((nc, nc))
         _distance_matrix(points, grasps[r], dm)
@@ -401,10 +406,7 @@ def views_n(points, normals, order, ratio, tol):
     total = offsets[c]
     cand = np.empty(total, dtype=np.int64)
     view = np.empty(total, dtype=np.int16)
-    sides = np.empty((total, 3))
-    dist = np.empty((total, nc * (nc - 1) // 2 - 3))
-    chir = np.empty((total, nc - 3), dtype=np.int8)
-    angles = np.empty((total, 2 * nc))
+    sides, dist, chir, angles = _feature_arrays(total, nc)
     for r in prange(c):
         dm = np.empty((nc, nc))
         _distance_matrix(points, order[r], dm)

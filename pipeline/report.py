@@ -32,7 +32,7 @@ def clamp_table(doc):
                     "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
                     "level": pl.get("level", 0),
                     "contact": g["contacts"][k], "axis": g["axes"][k],
-                    "distance_error": design.clamp_distance_error(pl["distance_error"], k), "axis_angle_deg": pl["axis_angle_deg"][k],
+                    "distance_error": design.clamp_distance_error(pl["distance_error"], k, len(g["contacts"])), "axis_angle_deg": pl["axis_angle_deg"][k],
                     "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
                     "rotary_dof": g["rotary_dof"][k],
                 })
