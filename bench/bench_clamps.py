@@ -77,11 +77,11 @@ def doors4(repeat):
     return out
 
 
-def families(repeat, limit):
+def families(repeat, limit, names=("step3", "brackets3"), clamps=(3, 4, 5, 6)):
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for fam in ("step3", "brackets3"):
-            for n in (3, 4, 5, 6):
+        for fam in names:
+            for n in clamps:
                 label = f"{fam}, configs/default.toml, candidates.clamps={n}"
                 runs = [_pipeline(SHARED / "parts" / fam, ROOT / "configs/default.toml", [f"candidates.clamps={n}"],
                                   Path(tmp) / f"{fam}-{n}-{i}", limit) for i in range(repeat)]
@@ -136,10 +136,13 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
     ap.add_argument("--limit", type=float, default=900, help="families: seconds a run may take")
+    ap.add_argument("--family", action="append", help="families: only these (default step3, brackets3)")
+    ap.add_argument("--clamps", type=int, action="append", help="families: only these n (default 3-6)")
     a = ap.parse_args(argv)
     if not (SHARED / "parts").is_dir():
         sys.exit(f"{SHARED}/parts is absent")
-    res = {"doors4": lambda: doors4(a.repeat), "families": lambda: families(a.repeat, a.limit),
+    res = {"doors4": lambda: doors4(a.repeat), "families": lambda: families(a.repeat, a.limit, a.family or ("step3", "brackets3"),
+                                                                a.clamps or (3, 4, 5, 6)),
            "curve": lambda: curve(a.repeat, a.beta)}[a.what]()
     path = ROOT / "bench/out/clamps.json"
     path.parent.mkdir(exist_ok=True)

@@ -5,8 +5,8 @@ window; a descent level adds its own file, :mod:`pipeline.descent`), ``face_0..n
 (contact face ids in canonical order, n = ``candidates.clamps``), ``q``, ``v``, the
 feature vector ``side_0..2``, ``polar_0..2``, ``azimuth_0..2`` (the reference triangle,
 contacts 0-2) and its binned columns ``bin_0..2``; for n >= 4 also the list columns
-``further_dist``, ``further_chirality``, ``further_polar``, ``further_azimuth`` (contacts
-3..n-1, see :mod:`pipeline.features`).
+``further_dist``, ``further_chirality``, ``further_polar``, ``further_azimuth``,
+``further_height`` (contacts 3..n-1, see :mod:`pipeline.features`).
 
 The features table holds every view of every candidate (see :mod:`pipeline.features`)
 with the same columns, ``view`` added; the similarity join reads it.
@@ -34,7 +34,7 @@ def _lists(values):
                                     pa.array(np.ascontiguousarray(values).reshape(-1)))
 
 
-def _feature_columns(sides, angles, h, dist=None, chirality=None):
+def _feature_columns(sides, angles, h, dist=None, chirality=None, height=None):
     cols = {"side_0": sides[:, 0], "side_1": sides[:, 1], "side_2": sides[:, 2]}
     for k in range(3):
         cols[f"polar_{k}"] = angles[:, 2 * k]
@@ -46,6 +46,7 @@ def _feature_columns(sides, angles, h, dist=None, chirality=None):
         cols["further_chirality"] = _lists(chirality)
         cols["further_polar"] = _lists(angles[:, 6::2])
         cols["further_azimuth"] = _lists(angles[:, 7::2])
+        cols["further_height"] = _lists(height)
     return cols
 
 
@@ -100,8 +101,8 @@ def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
     if nc == 3:
         order, sides, angles = features.canonical(pts, nrm, face, grasps)
     else:
-        order, sides, dist, chir, angles = features.canonical_n(pts, nrm, face, grasps, tol)
-        further = (dist, chir)
+        order, sides, dist, chir, angles, height = features.canonical_n(pts, nrm, face, grasps, tol)
+        further = (dist, chir, height)
     h = bin_width(cfg)
     q = values / summary.v_max
     n = len(values)
@@ -121,8 +122,8 @@ def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
                 vc, vv, vs, va = features.views(pts, nrm, part_order, sides[a:a + VIEW_CHUNK], ratio)
                 vfurther = ()
             else:
-                vc, vv, vs, vd, vch, va = features.views_n(pts, nrm, part_order, ratio, tol)
-                vfurther = (vd, vch)
+                vc, vv, vs, vd, vch, va, vh = features.views_n(pts, nrm, part_order, ratio, tol)
+                vfurther = (vd, vch, vh)
             vc = vc + a
             view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
                     "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}

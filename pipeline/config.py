@@ -34,14 +34,18 @@ DEFAULTS = {
         "max_memory_gib": 6.0,
     },
     "matches": {"distance_tolerance": 0.05, "friction": 0.7, "mode": "cover", "bins_per_range": 4,
-                "memory_gib": 4.0},
+                "memory_gib": 4.0, "position_tolerance_mm": 0.0},
+    "cover": {"rank": "q", "physics_top": 200},
     "verify": {"surface_tolerance": 1e-6},
+    "physics": {"cone_edges": 8, "acceleration_g": 1.0, "clamp_force_n": 500.0, "pad_radius_mm": 15.0,
+                "youngs_modulus_gpa": 210.0, "poisson": 0.3, "density_kg_m3": 7850.0, "thickness_mm": 1.0},
 }
 
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 MEASURES = ("paper", "trace")
 MATCH_MODES = ("cover", "full")
 MAX_CLAMPS = 6
+RANKS = ("q", "epsilon", "sag", "load")
 
 
 def _coerce(text, like, key):
@@ -177,12 +181,26 @@ def validate(cfg):
                          "grasps the cover can choose) or 'full' (every candidate's best match, for ad-hoc SQL)")
     number("matches", "bins_per_range", 2, hi=16)
     number("matches", "memory_gib", 0, lo_open=True)
+    number("matches", "position_tolerance_mm", 0)
     number("verify", "surface_tolerance", 0, lo_open=True)
+    if cfg["cover"]["rank"] not in RANKS:
+        raise InputError(f"config cover.rank = {cfg['cover']['rank']!r}: expected 'q' (the paper: the best "
+                         "worst-part VBQM), 'epsilon', 'sag' or 'load' (the best worst-part value of the physics, "
+                         "among the grasps the cover may choose)")
+    number("cover", "physics_top", 1, hi=100000)
+    number("physics", "cone_edges", 3, hi=64)
+    number("physics", "acceleration_g", 0)
+    number("physics", "clamp_force_n", 0, lo_open=True)
+    number("physics", "pad_radius_mm", 0, lo_open=True)
+    number("physics", "youngs_modulus_gpa", 0, lo_open=True)
+    number("physics", "poisson", 0, hi=0.49)
+    number("physics", "density_kg_m3", 0, lo_open=True)
+    number("physics", "thickness_mm", 0, lo_open=True)
     for section, key in (("boundary", "layers"), ("quality", "beta"), ("quality", "histogram_bins"),
                          ("quality", "sample_size"), ("quality", "seed"),
                          ("quality", "descent_beta"), ("quality", "descent_candidates"),
                          ("quality", "descent_per_cell"), ("matches", "bins_per_range"),
-                         ("candidates", "clamps")):
+                         ("candidates", "clamps"), ("cover", "physics_top"), ("physics", "cone_edges")):
         cfg[section][key] = int(cfg[section][key])
 
 

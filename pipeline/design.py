@@ -6,7 +6,9 @@ The gripper frame is the grasp frame of the reference grasp (see
 ``transform`` takes part coordinates to gripper coordinates. Verification reloads each
 mesh and checks, for every placement: the faces exist and each point is that face's
 centroid (on the surface), the transform is rigid, every contact-to-contact distance is
-within tolerance of the gripper's, and every clamp axis lies in the friction cone.
+within tolerance of the gripper's, every clamp axis lies in the friction cone, and (with
+``matches.position_tolerance_mm``) every contact is within that of the gripper's after the
+best rigid alignment.
 
 Per clamp the design also gives its approach direction on every part (how it slides
 onto the sheet edge) and whether it needs a rotary degree of freedom (:func:`approaches`).
@@ -17,7 +19,7 @@ import numpy as np
 
 import pyarrow as pa
 
-from . import features, parts, sheet
+from . import features, parts, physics, sheet
 from .errors import VerificationError
 from .geometry import face_geometry, side_pairs
 
@@ -144,7 +146,8 @@ def table(doc):
     ``distance_error`` is the clamp's worst (:func:`clamp_distance_error`)."""
     rows = {k: [] for k in ("grasp", "part", "window_source", "level", "clamp", "face", "q", "x", "y", "z",
                             "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg",
-                            "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof")}
+                            "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof",
+                            "epsilon", "clamp_load_n", "safety_factor", "sag_mm", "position_error_mm")}
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
             for k in range(len(g["contacts"])):
@@ -167,10 +170,35 @@ def table(doc):
                 rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
                 rows["approach_spread_deg"].append(g["approach_spread_deg"][k])
                 rows["rotary_dof"].append(g["rotary_dof"][k])
+                rows["epsilon"].append(pl["epsilon"])
+                rows["clamp_load_n"].append(pl["clamp_load_n"][k] if pl["clamp_load_n"] else None)
+                rows["safety_factor"].append(pl["safety_factor"])
+                rows["sag_mm"].append(pl["sag_mm"])
+                rows["position_error_mm"].append(pl["position_error_mm"][k])
     return pa.table(rows)
 
 
-def build(cover, candidates, matches, loaded, cfg, own_windows=()):
+def deflection_table(doc, evaluator):
+    """The sag field of every placement (``deflection.parquet``): per grasp, part and plate
+    vertex its position (part coordinates) and deflection ``w`` (mm)."""
+    cols = {k: [] for k in ("grasp", "part", "x", "y", "z", "w")}
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            w = evaluator.deflections[(name, tuple(pl["faces"]))]
+            xyz = evaluator.plates[name].points
+            cols["grasp"].append(np.full(len(w), gi, dtype=np.int64))
+            cols["part"].append(np.full(len(w), name, dtype=object))
+            for k, a in enumerate("xyz"):
+                cols[a].append(xyz[:, k])
+            cols["w"].append(w)
+    if not cols["w"]:
+        return pa.table({"grasp": pa.array([], pa.int64()), "part": pa.array([], pa.string()),
+                         **{a: pa.array([], pa.float64()) for a in "xyzw"}})
+    return pa.table({k: (pa.array(np.concatenate(v).tolist(), pa.string()) if k == "part" else np.concatenate(v))
+                     for k, v in cols.items()})
+
+
+def build(cover, candidates, matches, loaded, cfg, own_windows=(), evaluator=None):
     """The design document.
 
     Parameters
@@ -185,7 +213,11 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
         :func:`pipeline.quality.window`); each placement says ``window_source``
         (``family``, ``own``, or ``descent`` for a candidate found below the window,
         :mod:`pipeline.descent`) and its ``level``.
+    evaluator : pipeline.physics.Evaluator or None
+        Each placement gets its physics (epsilon, clamp loads, safety factor, sag,
+        position error; :mod:`pipeline.physics`); a new one when None.
     """
+    evaluator = evaluator or physics.Evaluator(cfg)
     grasps = []
     for g in cover["grasps"]:
         ref_part, ref_cand = g["part"], g["candidate"]
@@ -215,11 +247,13 @@ def build(cover, candidates, matches, loaded, cfg, own_windows=()):
                 "distance_error": ((d_p - d_g) / d_g).tolist(),
                 "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(len(faces))],
             }
+            places[name].update(evaluator.evaluate(loaded[name], p, n, faces, t, contacts))
             quality[name] = float(q)
         grasp = {
             "parts": list(g["parts"]),
             "reference": {"part": ref_part, "candidate": int(ref_cand)},
             "worst_q": float(g["worst_q"]),
+            **({"rank_value": float(g["rank_value"])} if "rank_value" in g else {}),
             "quality": quality,
             "contacts": contacts.tolist(),
             "axes": axes.tolist(),
@@ -244,6 +278,7 @@ def verify(design, sources, cfg):
     sources : dict of name -> path of the part mesh
     """
     tol = float(cfg["matches"]["distance_tolerance"])
+    pos_tol = float(cfg["matches"]["position_tolerance_mm"])
     cone = math.degrees(math.atan(float(cfg["matches"]["friction"])))
     eps = 1e-9
     checked = 0
@@ -277,6 +312,11 @@ def verify(design, sources, cfg):
             if err.max() > tol + eps:
                 raise VerificationError(
                     f"{where}: a contact distance is off by {err.max():.2%} (tolerance {tol:.0%})")
+            if pos_tol > 0:
+                off = physics.position_error(contacts, moved).max()
+                if off > pos_tol * (1 + 1e-9):
+                    raise VerificationError(f"{where}: a contact is {off:.3f} mm off the gripper's after the best "
+                                            f"rigid alignment (matches.position_tolerance_mm = {pos_tol})")
             if len(faces) != len(contacts) or len(pts) != len(contacts):
                 raise VerificationError(f"{where}: {len(faces)} faces and {len(pts)} points for "
                                         f"{len(contacts)} clamps")

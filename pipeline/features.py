@@ -202,7 +202,10 @@ def frame(p):
 #   height ``h`` over it (+1 or -1), 0 when ``|h| <= tol * (its least distance to 0, 1, 2)``:
 #   mirroring it through the plane then moves it less than twice the tolerance, so both
 #   sides are the same gripper (6 distances fix a tetrahedron only up to this mirror);
-# * ``further_polar``, ``further_azimuth``: its clamp axis in the grasp frame.
+# * ``further_polar``, ``further_azimuth``: its clamp axis in the grasp frame;
+# * ``further_height``: its signed height ``h`` (mm) over the reference plane, which with
+#   the distances fixes the contacts up to a rigid motion even where the chirality is 0
+#   (the position error, :func:`pipeline.matches.position_error`).
 #
 # The 3 + 3 (n - 3) distances to the reference contacts, the n - 3 signs and the 2 n
 # angles are the 5 n - 6 numbers of the paper; the distances between further contacts
@@ -252,7 +255,7 @@ def _distance_matrix(points, sites, dm):
 
 
 @njit(cache=True)
-def _features_n(points, normals, lab, tol, sides, dist, chir, angles, w):
+def _features_n(points, normals, lab, tol, sides, dist, chir, angles, height, w):
     """Every feature of labelled contacts ``lab`` into row ``w`` of the outputs."""
     nc = lab.shape[0]
     l0, l1, l2 = lab[0], lab[1], lab[2]
@@ -276,14 +279,16 @@ def _features_n(points, normals, lab, tol, sides, dist, chir, angles, w):
                  + (points[lk, 2] - points[l0, 2]) * ez2)
             near = min(_dist(points, lk, l0), min(_dist(points, lk, l1), _dist(points, lk, l2)))
             chir[w, k - 3] = 0 if abs(h) <= tol * near else (1 if h > 0 else -1)
+            height[w, k - 3] = h
 
 
 @njit(cache=True)
 def _feature_arrays(rows, nc):
     """The feature outputs of ``rows`` n-clamp grasps or views: sides (rows, 3), further
-    distances (rows, C(n, 2) - 3), chirality (rows, n - 3) int8, angles (rows, 2 n)."""
+    distances (rows, C(n, 2) - 3), chirality (rows, n - 3) int8, angles (rows, 2 n),
+    heights (rows, n - 3)."""
     return (np.empty((rows, 3)), np.empty((rows, nc * (nc - 1) // 2 - 3)),
-            np.empty((rows, nc - 3), dtype=np.int8), np.empty((rows, 2 * nc)))
+            np.empty((rows, nc - 3), dtype=np.int8), np.empty((rows, 2 * nc)), np.empty((rows, nc - 3)))
 
 
 @njit(parallel=True, cache=True)
@@ -299,10 +304,12 @@ def canonical_n(points, normals, faces, grasps, tol):
     chirality : (c, n - 3) int8
     angles : (c, 2 n) float64
         polar_0, azimuth_0, ..., polar_{n-1}, azimuth_{n-1} in degrees.
+    height : (c, n - 3) float64
+        Each further contact's signed height over the reference plane (mm).
     """
     c, nc = grasps.shape
     order = np.empty((c, nc), dtype=np.int64)
-    sides, dist, chir, angles = _feature_arrays(c, nc)
+    sides, dist, chir, angles, height = _feature_arrays(c, nc)
     for r in prange(c):
         dm = np.empty((nc, nc))
         _distance_matrix(points, grasps[r], dm)
@@ -322,8 +329,8 @@ def canonical_n(points, normals, faces, grasps, tol):
             used[best] = True
         for m in range(nc):
             order[r, m] = grasps[r, lab[m]]
-        _features_n(points, normals, order[r], tol, sides, dist, chir, angles, r)
-    return order, sides, dist, chir, angles
+        _features_n(points, normals, order[r], tol, sides, dist, chir, angles, height, r)
+    return order, sides, dist, chir, angles, height
 
 
 @njit(cache=True)
@@ -393,7 +400,7 @@ def views_n(points, normals, order, ratio, tol):
     -------
     candidate : (v,) int64
     view : (v,) int16
-    sides, dist, chirality, angles : as :func:`canonical_n`, per view
+    sides, dist, chirality, angles, height : as :func:`canonical_n`, per view
     """
     c, nc = order.shape
     counts = np.zeros(c, dtype=np.int64)
@@ -406,7 +413,7 @@ def views_n(points, normals, order, ratio, tol):
     total = offsets[c]
     cand = np.empty(total, dtype=np.int64)
     view = np.empty(total, dtype=np.int16)
-    sides, dist, chir, angles = _feature_arrays(total, nc)
+    sides, dist, chir, angles, height = _feature_arrays(total, nc)
     for r in prange(c):
         dm = np.empty((nc, nc))
         _distance_matrix(points, order[r], dm)
@@ -419,8 +426,8 @@ def views_n(points, normals, order, ratio, tol):
                 sites[k] = order[r, labs[v, k]]
             cand[w] = r
             view[w] = _perm_rank(labs[v])
-            _features_n(points, normals, sites, tol, sides, dist, chir, angles, w)
-    return cand, view, sides, dist, chir, angles
+            _features_n(points, normals, sites, tol, sides, dist, chir, angles, height, w)
+    return cand, view, sides, dist, chir, angles, height
 
 
 def pairs(n):
@@ -440,3 +447,41 @@ def relabel(faces, view):
     faces = np.asarray(faces)
     perm = PERMS[view] if len(faces) == 3 else PERMS_N[len(faces)][view]
     return faces[perm]
+
+
+def contacts_from_features(sides, dist=None, height=None):
+    """The labelled contacts of grasps in their grasp frame, rebuilt from their features
+    (exact up to rounding: the sides fix the reference triangle, each further contact's
+    distances to contacts 0, 1, 2 and its signed height fix it).
+
+    Parameters
+    ----------
+    sides : (g, 3) float
+    dist : (g, C(n, 2) - 3) float or None
+        ``further_dist`` (None for n = 3).
+    height : (g, n - 3) float or None
+        ``further_height``.
+
+    Returns
+    -------
+    (g, n, 3) float64
+        Contact 0 at the origin, contact 1 on +x, contact 2 in the xy plane with y > 0.
+    """
+    sides = np.asarray(sides, dtype=np.float64)
+    g = len(sides)
+    nf = 0 if height is None else np.asarray(height).shape[1]
+    p = np.zeros((g, 3 + nf, 3))
+    s0, s1, s2 = sides[:, 0], sides[:, 1], sides[:, 2]
+    x2 = (s2 * s2 + s1 * s1 - s0 * s0) / (2 * s2)
+    y2 = np.sqrt(np.maximum(s1 * s1 - x2 * x2, 0.0))
+    p[:, 1, 0] = s2
+    p[:, 2, 0], p[:, 2, 1] = x2, y2
+    e = 0
+    for k in range(3, 3 + nf):
+        r0, r1, r2 = dist[:, e], dist[:, e + 1], dist[:, e + 2]
+        x = (r0 * r0 - r1 * r1 + s2 * s2) / (2 * s2)
+        p[:, k, 0] = x
+        p[:, k, 1] = (r0 * r0 - r2 * r2 + x2 * x2 + y2 * y2 - 2 * x2 * x) / (2 * y2)
+        p[:, k, 2] = height[:, k - 3]
+        e += k
+    return p

@@ -53,12 +53,67 @@ Both give the same design (``tests/test_matches.py``).
 import math
 import time
 
-from . import sql, store
+import numpy as np
+
+from . import features, physics, sql, store
 from .candidates import bin_width
+
+def _list_matrix(arr, rows):
+    """A list column as a (rows, length) float matrix, NaN rows where it is null; None when
+    every row is null (a 3-clamp grasp has no further contacts)."""
+    arr = arr.combine_chunks() if hasattr(arr, "combine_chunks") else arr
+    valid = arr.is_valid().to_numpy(zero_copy_only=False)
+    if not valid.any():
+        return None
+    flat = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+    out = np.full((rows, len(flat) // int(valid.sum())), np.nan)
+    out[valid] = flat.reshape(valid.sum(), -1)
+    return out
+
+
+def position_error(r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height):
+    """SQL function ``position_error`` (vectorised over Arrow arrays): per pair of labelled
+    grasps (reference ``r``, member ``m``, their features), the largest distance between
+    corresponding contacts after the best rigid alignment of the member's contacts onto
+    the reference's (:func:`pipeline.physics.position_errors`), in mm; null where an input
+    is null."""
+    import pyarrow as pa
+
+    rows = len(r_side_0)
+    col = lambda a: np.asarray(a.to_numpy(zero_copy_only=False), dtype=np.float64)
+    rs = np.column_stack([col(r_side_0), col(r_side_1), col(r_side_2)])
+    ms = np.column_stack([col(m_side_0), col(m_side_1), col(m_side_2)])
+    rd, rh, md, mh = (_list_matrix(a, rows) for a in (r_dist, r_height, m_dist, m_height))
+    ok = np.isfinite(rs).all(axis=1) & np.isfinite(ms).all(axis=1)
+    if rd is not None or md is not None:
+        if rd is None or md is None:
+            return pa.nulls(rows, pa.float64())
+        ok &= np.isfinite(rd).all(axis=1) & np.isfinite(md).all(axis=1)
+    out = np.full(rows, np.nan)
+    if ok.any():
+        pr = features.contacts_from_features(rs[ok], None if rd is None else rd[ok], None if rh is None else rh[ok])
+        pm = features.contacts_from_features(ms[ok], None if md is None else md[ok], None if mh is None else mh[ok])
+        out[ok] = physics.position_errors(pr, pm).max(axis=1)
+    return pa.array(out, mask=~ok)
+
+
+def register_functions(con):
+    """Register the join's Python functions (``position_error``) on ``con``, once."""
+    import duckdb
+
+    have = con.execute("select count(*) from duckdb_functions() where function_name = 'position_error'").fetchall()
+    if have[0][0]:
+        return
+    d = duckdb.sqltypes.DOUBLE
+    lst = duckdb.list_type(d)
+    con.create_function("position_error", position_error, [d, d, d, lst, lst, d, d, d, lst, lst], d,
+                        type="arrow", null_handling="special", side_effects=False)
+
 
 def _params(cfg):
     m = cfg["matches"]
     return {"tol": float(m["distance_tolerance"]),
+            "pos_tol": float(m["position_tolerance_mm"]),
             "cos_cone": math.cos(math.atan(float(m["friction"]))),
             # the axis-range prune, widened so that rounding only keeps a sub-cell
             "cone_deg": math.degrees(math.atan(float(m["friction"]))) + 1e-6,
@@ -84,7 +139,8 @@ def _rounds(con, p, log, level):
         hi = lo + width - 1
         tr = time.perf_counter()
         hits = sql.materialise(con, "hits", "match/14_hits",
-                               {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"]})
+                               {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"],
+                                "pos_tol": p["pos_tol"]})
         con.execute("insert into found select * from hits").fetchall()
         store.kill_point(f"matches:level {level} round {rounds + 1}")
         still = sql.materialise(con, "still_open", "match/15_still_open", {"hi": hi})
@@ -128,22 +184,32 @@ def serves_all(con, table, parts):
                        "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0] > 0
 
 
-def _best_common(con, others):
-    """The highest exact worst-part q among the searched grasps that serve every part."""
-    return con.execute(sql.text("match/16_common"), {"others": others}).fetchall()[0][0]
+def _best_common(con, others, keep=1):
+    """The ``keep``-th highest exact worst-part q among the searched grasps that serve
+    every part (None when fewer do)."""
+    rows = con.execute(sql.text("match/16_common"), {"others": others, "keep": keep}).fetchall()
+    return rows[0][0] if rows else None
+
+
+def keep_common(cfg, parts):
+    """How many common grasps (rows of ``refs``, one per part and candidate) cover mode
+    must find: 1 when the cover ranks by q; ``cover.physics_top`` per part when it ranks
+    the top grasps by their physics (:mod:`pipeline.rank`)."""
+    return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"]) * parts
 
 
 def _prepare(con, p, log, refs_are_members=False):
     """Steps 1-6 on ``member_features`` and ``ref_features`` (with ``refs_are_members``: a
     view of table ``members``, made here); the found and searched tables start empty."""
     t0 = time.perf_counter()
+    register_functions(con)
     sql.script(con, "match/00_macros")
     n_members = sql.materialise(con, "members", "match/01_members")
     if refs_are_members:
         con.execute("create or replace temp view ref_features as select * from members").fetchall()
     sql.materialise(con, "sub_cells", "match/02_sub_cells")
     n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"]})
-    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"]})
+    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
     sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
     n_reach = sql.materialise(con, "reach", "match/06_reach")
     log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
@@ -183,7 +249,7 @@ def join(con, features_glob, cfg, log=print):
         stats["searches"].append(search(con, p, log, "every grasp"))
         stats["searched"] = "all"
     else:
-        stats.update(_cover_mode(con, p, log))
+        stats.update(_cover_mode(con, p, log, keep_common(cfg, _parts(con))))
     sql.materialise(con, "matches", "match/17_matches")
     stats["seconds"] = time.perf_counter() - t0
     return stats
@@ -205,7 +271,7 @@ def join_levels(con, cfg, part, refs, members, mode, log=print):
     sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
     _prepare(con, p, log)
     if mode == "cover":
-        stats = _cover_mode(con, p, log)
+        stats = _cover_mode(con, p, log, keep_common(cfg, _parts(con)))
     else:
         con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
         stats = {"searches": [search(con, p, log, f"{part}, levels {refs[0]}-{refs[1]}, against levels "
@@ -230,15 +296,23 @@ def drop_work_tables(con):
         con.execute(f'drop table if exists "{table}"').fetchall()
 
 
-def _cover_mode(con, p, log):
+def _parts(con):
+    return con.execute("select count(distinct part) from members").fetchall()[0][0]
+
+
+def _cover_mode(con, p, log, keep=1):
     """Search grasps in descending upper bound of their worst-part q until no unsearched
-    grasp can beat the best common grasp found; with none common, search every grasp."""
+    grasp can beat the ``keep``-th best common grasp found; with none common, search every
+    grasp."""
     t = time.perf_counter()
-    parts = con.execute("select count(distinct part) from members").fetchall()[0][0]
+    parts = _parts(con)
     sql.materialise(con, "bounds", "match/07_bounds",
-                    {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"]})
+                    {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
     n_worst = sql.materialise(con, "worst", "match/08_worst", {"others": parts - 1})
-    best = con.execute("select max(worst_q_min) from worst").fetchall()[0][0]
+    # the keep-th largest proven lower bound is a lower bound on the keep-th best
+    rows = con.execute("select worst_q_min from worst where worst_q_min is not null "
+                       "order by worst_q_min desc limit 1 offset $1", [keep - 1]).fetchall()
+    best = rows[0][0] if rows else None
     log(f"matches: bounds: {n_worst:,} grasps reach every other part; the best common grasp "
         f"has a worst-part q of at least {best if best is not None else 'nothing known'} "
         f"({time.perf_counter() - t:.1f} s)")
@@ -248,7 +322,7 @@ def _cover_mode(con, p, log):
         if not sql.materialise(con, "todo", "match/09_contenders", {"threshold": threshold, "batch": batch}):
             break
         searches.append(search(con, p, log, f"grasps whose worst-part q can reach {threshold:.6g}"))
-        found = _best_common(con, parts - 1)
+        found = _best_common(con, parts - 1, keep)
         if found is not None and (best is None or found > best):
             best = found
         batch *= 4

@@ -35,8 +35,47 @@ def clamp_table(doc):
                     "distance_error": design.clamp_distance_error(pl["distance_error"], k, len(g["contacts"])), "axis_angle_deg": pl["axis_angle_deg"][k],
                     "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
                     "rotary_dof": g["rotary_dof"][k],
+                    "clamp_load_n": pl["clamp_load_n"][k] if pl.get("clamp_load_n") else None,
+                    "position_error_mm": pl["position_error_mm"][k] if "position_error_mm" in pl else None,
                 })
     return rows
+
+
+def physics_rows(g):
+    """Per placement of a grasp: its physics (:mod:`pipeline.physics`)."""
+    return [{"part": name, "mass (kg)": pl["mass_kg"], "thickness (mm)": pl["thickness_mm"],
+             "epsilon": pl["epsilon"] if not pl["epsilon_reason"] else f"0 ({pl['epsilon_reason']})",
+             "largest clamp load (N)": max(pl["clamp_load_n"]) if pl["clamp_load_n"] else pl["load_reason"],
+             "worst acceleration": pl["load_direction"], "safety factor": pl["safety_factor"],
+             "sag (mm)": pl["sag_mm"], "largest position error (mm)": max(pl["position_error_mm"]),
+             "sag model": pl["sag_model"]}
+            for name, pl in g["placements"].items()]
+
+
+def deflection_figure(part, pl, field, gi, path):
+    """The sag of one placement: the deflection at the plate's vertices over the part's
+    best-fit plane, the pads, and where the sag is largest."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import physics
+
+    o, axes, _ = physics.best_fit_plane(part)
+    uv = (np.c_[field["x"], field["y"], field["z"]] - o) @ axes.T
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    sc = ax.scatter(uv[:, 0], uv[:, 1], c=np.abs(field["w"]), s=3, cmap="viridis", linewidths=0)
+    fig.colorbar(sc, ax=ax, label="|deflection| (mm)")
+    pads = (np.array(pl["points"]) - o) @ axes.T
+    ax.scatter(pads[:, 0], pads[:, 1], marker="s", s=40, facecolors="none", edgecolors="#d62728", label="clamp pads")
+    at = (np.array(pl["sag_at"]) - o) @ axes.T
+    ax.scatter([at[0]], [at[1]], marker="x", s=60, color="#d62728", label=f"largest sag {pl['sag_mm']:.3g} mm")
+    ax.set_aspect("equal")
+    ax.set_title(f"grasp {gi} on {part.name}: sag under its own weight", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
 
 
 def quality_figure(name, hist, window, path):
@@ -133,6 +172,15 @@ def _table(rows, columns):
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+PHYSICS_NOTE = ("<p>Physics (pipeline/physics.py): epsilon is the Ferrari-Canny L1 quality of the clamps' "
+                "linearised bilateral friction cones (wrench torques over the part's radius); a clamp's load is "
+                "the normal force its jaws press with to hold the part's weight plus physics.acceleration_g in "
+                "the worst axis direction of the gripper frame, the load distribution minimising the largest "
+                "(linear program); safety factor = physics.clamp_force_n / the largest load; sag is the "
+                "largest deflection under the part's own weight (Kirchhoff plate, Morley elements), each clamp "
+                "holding a pad of physics.pad_radius_mm; position error is each contact's distance after the "
+                "best-fit rigid alignment of the part's contacts onto the gripper's.</p>")
+
 CHECK = """<script>
 // self-check for headless browsers: every figure decoded, no script error
 window.addEventListener("error", function () {
@@ -196,6 +244,10 @@ def write(out, loaded, result, doc):
     hist = {c: table[c].to_numpy(zero_copy_only=False) for c in table.column_names}
     window = {r["part"]: r for r in pq.read_table(out / "quality" / "window.parquet").to_pylist()}
     parts_rows = pq.read_table(out / "parts.parquet").to_pylist()
+    deflection = None
+    if (out / "deflection.parquet").exists():
+        t = pq.read_table(out / "deflection.parquet")
+        deflection = {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
     sections = []
     title = ("common grasp for all parts" if result["common"] else
              f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
@@ -219,16 +271,25 @@ def write(out, loaded, result, doc):
             html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
                           + _table(contacts, list(contacts[0])) + _table(mine, [
                               "part", "window_source", "level", "clamp", "distance_error", "axis_angle_deg", "approach",
-                              "approach_spread_deg",
-                              "rotary_dof"]))
+                              "approach_spread_deg", "rotary_dof", "clamp_load_n", "position_error_mm"]))
+            if "epsilon" in next(iter(g["placements"].values())):
+                phys = physics_rows(g)
+                html_g.append("<h4>Physics per part</h4>" + _table(phys, list(phys[0])))
             for name, pl in g["placements"].items():
                 path = out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png"
                 grasp_figure(by_name[name], pl, gi, path)
                 html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
+                if deflection is not None:
+                    mine = (deflection["grasp"] == gi) & (deflection["part"] == name)
+                    if mine.any():
+                        path = out / "figures" / "sag" / f"{gi}-{store.part_name(name)}.png"
+                        deflection_figure(by_name[name], pl, {c: v[mine] for c, v in deflection.items()}, gi, path)
+                        html_g.append(_img(path, f"sag of grasp {gi} on {name}"))
         sections.append("<section><h2>Design (gripper frame, mm)</h2>"
                         "<p>Approach: the direction, in the gripper frame, from which each clamp slides "
                         f"onto the sheet edge on that part. A clamp whose approach directions spread by more "
                         f"than {design.ROTARY_DEG:.0f} deg over the parts needs a rotary degree of freedom.</p>"
+                        + PHYSICS_NOTE
                         + "".join(html_g) + "</section>")
     fig6, fig7 = [], []
     for p in loaded:

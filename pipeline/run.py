@@ -15,7 +15,10 @@
                                              grasp of the window serves every part), whose
                                              candidates are candidates/part=<name>/level-<k>.parquet
     out/cover.parquet                        per candidate: the parts it serves, worst q
-    out/design.json, out/design.parquet      the verified end-effector design
+    out/ranking.parquet                      the grasps cover.rank compared by their physics
+    out/design.json, out/design.parquet      the verified end-effector design, with the
+                                             physics of every placement (pipeline.physics)
+    out/deflection.parquet                   the sag of every placement at the plate's vertices
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
 
@@ -43,8 +46,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import (boundary, candidates, config, cover, descent, design, figures, matches, parts, quality, report,
-               sql, store)
+from . import (boundary, candidates, config, cover, descent, design, figures, matches, parts, physics, quality,
+               rank, report, sql, store)
 from .errors import InputError, MemoryLimitError
 
 
@@ -73,8 +76,10 @@ class Context:
     join: dict = None             # the join's statistics (mode, searched)
     descent: dict = None          # how far below the window the search went (pipeline.descent)
     chosen: dict = None           # the cover
+    evaluator: object = None      # the physics of placements met so far (pipeline.physics.Evaluator)
     doc: dict = None              # the design document
     checked: int = 0              # placements verified
+    physics_seconds: float = None  # the design's physics (pipeline.physics)
     seconds: dict = field(default_factory=dict)
     peak_rss: dict = field(default_factory=dict)   # GiB, the process's peak after each stage
     warnings: list = field(default_factory=list)
@@ -300,6 +305,15 @@ def _cover(ctx):
     cover.searched_view(con, ctx.join["searched"], ctx.descent.get("leader"))
     store.write_table(cover.served(con).arrow(), ctx.out / "cover.parquet")
     ctx.chosen = cover.choose(con, ctx.names)
+    ranking = rank.empty()
+    if ctx.cfg["cover"]["rank"] != "q" and ctx.chosen["grasps"]:
+        t = time.perf_counter()
+        ctx.chosen, ranking, ev = rank.choose(con, ctx.chosen, {p.name: p for p in ctx.loaded}, ctx.cfg,
+                                              quality.clamps(ctx.cfg), ctx.summary.own)
+        ctx.chosen["rank"]["seconds"] = time.perf_counter() - t
+        ctx.log(f"cover: ranked {ctx.chosen['rank']['evaluated']} grasps by {ctx.cfg['cover']['rank']} "
+                f"({ctx.chosen['rank']['seconds']:.1f} s)")
+    store.write_table(ranking, ctx.out / "ranking.parquet")
     return {"chosen": ctx.chosen}
 
 
@@ -309,18 +323,23 @@ def _cover_back(ctx, record):
 
 def _design(ctx):
     cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen, quality.clamps(ctx.cfg))
+    ev = physics.Evaluator(ctx.cfg)
     ctx.doc = design.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
-                           own_windows=ctx.summary.own)
+                           own_windows=ctx.summary.own, evaluator=ev)
     ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
+    ctx.physics_seconds = ev.seconds
+    ctx.log(f"design: physics of {ev.placements} placements ({ev.seconds:.1f} s)")
     ctx.before_writing()
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
     store.write_table(design.table(ctx.doc), ctx.out / "design.parquet")
-    return {"checked": ctx.checked}
+    store.write_table(design.deflection_table(ctx.doc, ev), ctx.out / "deflection.parquet")
+    return {"checked": ctx.checked, "physics_seconds": ev.seconds}
 
 
 def _design_back(ctx, record):
     ctx.doc = json.loads((ctx.out / "design.json").read_text())
     ctx.checked = record["checked"]
+    ctx.physics_seconds = record.get("physics_seconds")
 
 
 def _result(ctx):
@@ -333,6 +352,11 @@ def _result(ctx):
         "grasps_common_to_all": ctx.chosen["n_common"],
         "uncovered": ctx.chosen["uncovered"],
         "verified_placements": ctx.checked,
+        "physics": {"rank": ctx.chosen.get("rank", {"by": "q", "evaluated": 0}),
+                    "design_seconds": ctx.physics_seconds,
+                    "note": "physics (epsilon, clamp loads, sag, position error) is computed for every "
+                            "placement of the design's grasps; cover.rank other than q also computes it for "
+                            "the top cover.physics_top common grasps by worst-part q, not for every candidate"},
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
         "descent": ctx.descent,
@@ -375,10 +399,12 @@ STAGES = (
     Stage("candidates", ("quality",), ("matches.distance_tolerance", "matches.bins_per_range"),
           ("candidates", "features"), _candidates, _nothing_back),
     # the join, and the descent below the window when the window holds no common grasp
-    Stage("matches", ("candidates",), ("matches",) + _DESCENT, ("matches.parquet", "descent.parquet"),
-          _matches, _matches_back),
-    Stage("cover", ("matches",), (), ("cover.parquet",), _cover, _cover_back),
-    Stage("design", ("cover",), ("verify",), ("design.json", "design.parquet"), _design, _design_back),
+    # (in cover mode the join searches until it holds the grasps the rank will compare)
+    Stage("matches", ("candidates",), ("matches", "cover.rank", "cover.physics_top") + _DESCENT,
+          ("matches.parquet", "descent.parquet"), _matches, _matches_back),
+    Stage("cover", ("matches",), ("cover", "physics"), ("cover.parquet", "ranking.parquet"), _cover, _cover_back),
+    Stage("design", ("cover",), ("verify", "physics"), ("design.json", "design.parquet", "deflection.parquet"),
+          _design, _design_back),
     Stage("report", ("design",), (), ("run.json", "report.html"), _report, _nothing_back),
 )
 

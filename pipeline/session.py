@@ -2,8 +2,9 @@
 
 ``python -m pipeline sql RUN`` (or ``make sql RUN=...``). Views: ``parts``,
 ``boundary``, ``quality`` (the VBQM histogram), ``windows`` (the window per part), ``candidates``,
-``features``, ``matches``, ``descent`` (the levels below the window), ``cover``, ``design``
-(each only when the run wrote it).
+``features``, ``matches``, ``descent`` (the levels below the window), ``cover``, ``design``,
+``ranking`` (the grasps ``cover.rank`` compared), ``deflection`` (the sag fields) (each
+only when the run wrote it).
 When standard input is a terminal it is an interactive prompt; otherwise it runs the
 SQL it reads there and prints each result, so it can be scripted.
 
@@ -30,6 +31,8 @@ VIEWS = {
     "descent": "descent.parquet",
     "cover": "cover.parquet",
     "design": "design.parquet",
+    "ranking": "ranking.parquet",
+    "deflection": "deflection.parquet",
 }
 ALLOWED = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
 

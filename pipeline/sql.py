@@ -44,7 +44,7 @@ def connect(threads=None, memory_gib=None, spill_dir=None):
 
 
 FURTHER = (("further_dist", "double[]"), ("further_chirality", "tinyint[]"),
-           ("further_polar", "double[]"), ("further_azimuth", "double[]"))
+           ("further_polar", "double[]"), ("further_azimuth", "double[]"), ("further_height", "double[]"))
 
 
 def view_parquet(con, name, path_glob):

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pyarrow as pa
 
-from pipeline import cover, features, matches, sql, store
+from pipeline import cover, features, matches, physics, sql, store
 from pipeline.candidates import _feature_columns, bin_width
 
 
@@ -63,8 +63,25 @@ def _sides(p):
     return np.array([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
 
 
-def brute_force(grasps, tol, cos_cone):
-    """All pairs, all 6 relabellings of the other grasp, straight from points and axes."""
+def _position_ok(ok, grasps, keys, perms, g, pos_tol):
+    """``ok (grasps, perms)`` less the relabellings of each grasp whose contacts are more
+    than ``pos_tol`` from reference ``g``'s after the best rigid alignment (Kabsch)."""
+    if not pos_tol:
+        return ok
+    rows, cols = np.nonzero(ok)
+    if len(rows) == 0:
+        return ok
+    ref = grasps[keys[g]][0]
+    moved = np.stack([grasps[keys[r]][0][perms[c]] for r, c in zip(rows, cols)])
+    err = physics.position_errors(np.broadcast_to(ref, moved.shape).copy(), moved).max(axis=1)
+    out = ok.copy()
+    out[rows[err > pos_tol], cols[err > pos_tol]] = False
+    return out
+
+
+def brute_force(grasps, tol, cos_cone, pos_tol=0.0):
+    """All pairs, all 6 relabellings of the other grasp, straight from points and axes;
+    with ``pos_tol`` also the contacts within it after the best rigid alignment."""
     perms = [list(p) for p in itertools.permutations(range(3))]
     keys = list(grasps)
     part = np.array([k[0] for k in keys])
@@ -83,7 +100,8 @@ def brute_force(grasps, tol, cos_cone):
         sa, ua = sides[g, 0], local[g, 0]
         ok_side = np.all(np.abs(sides - sa) <= tol * sa, axis=2)
         ok_axis = np.all(np.abs((local * ua).sum(axis=3)) >= cos_cone, axis=2)
-        ok = np.any(ok_side & ok_axis, axis=1) & (part != pa_)
+        ok = _position_ok(ok_side & ok_axis & (part != pa_)[:, None], grasps, keys, perms, g, pos_tol)
+        ok = np.any(ok, axis=1)
         for pb in np.unique(part[ok]):
             sel = np.flatnonzero(ok & (part == pb))
             top = sel[np.lexsort((cand[sel], -q[sel]))[0]]
@@ -123,7 +141,7 @@ def join_and_brute_force(family, rng, cfg, folder, q_decimals):
     got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
         "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
     qs = {k: g[2] for k, g in grasps.items()}
-    return got, brute_force(grasps, tol, cos_cone), con, stats, qs
+    return got, brute_force(grasps, tol, cos_cone, cfg["matches"]["position_tolerance_mm"]), con, stats, qs
 
 
 def best_common(best, qs, parts):
@@ -222,10 +240,11 @@ def _chirality(p, tol):
     return np.array(out)
 
 
-def brute_force_n(grasps, tol, cos_cone):
+def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
     """All pairs, all n! relabellings of the other grasp: every contact-to-contact
     distance within +-tol, every axis in the cone (frame of contacts 0, 1, 2), no further
-    contact on the other side of the reference plane."""
+    contact on the other side of the reference plane; with ``pos_tol`` the contacts
+    within it after the best rigid alignment."""
     nc = len(next(iter(grasps.values()))[0])
     perms = [list(p) for p in itertools.permutations(range(nc))]
     ij = features.pairs(nc)
@@ -249,7 +268,7 @@ def brute_force_n(grasps, tol, cos_cone):
         ok = (np.all(np.abs(dist - da) <= tol * da, axis=2)
               & np.all(np.abs((local * ua).sum(axis=3)) >= cos_cone, axis=2)
               & np.all(chir * cha >= 0, axis=2))
-        ok = np.any(ok, axis=1) & (part != pa_)
+        ok = np.any(_position_ok(ok & (part != pa_)[:, None], grasps, keys, perms, g, pos_tol), axis=1)
         for pb in np.unique(part[ok]):
             sel = np.flatnonzero(ok & (part == pb))
             top = sel[np.lexsort((cand[sel], -q[sel]))[0]]
@@ -294,4 +313,5 @@ def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
     got = {(r[0], r[1], r[2]): (r[3], r[4]) for r in con.execute(
         "select part, candidate, match_part, match_candidate, match_q from matches").fetchall()}
     qs = {k: g[2] for k, g in grasps.items()}
-    return got, brute_force_n(grasps, tol, cos_cone), con, stats, qs, views
+    return (got, brute_force_n(grasps, tol, cos_cone, cfg["matches"]["position_tolerance_mm"]), con, stats, qs,
+            views)

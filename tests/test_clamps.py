@@ -246,3 +246,15 @@ def test_a_clamp_count_out_of_range_names_the_key_and_the_range(value):
 
     with pytest.raises(InputError, match=r"candidates.clamps = .*from 3 to 6"):
         config.load(None, [f"candidates.clamps={value}"])
+
+
+def test_full_join_with_a_position_tolerance_equals_brute_force_for_4_clamps(tmp_path):
+    rng = np.random.default_rng(24)
+    got, want, con, _, _, _ = join_and_brute_force_n(
+        family_n(rng, 4), rng, _cfg(4, "matches.mode=full", "matches.position_tolerance_mm=5"), tmp_path,
+        q_decimals=2)
+    assert 100 < len(want) < 300, "the tolerance should remove some matches (316 without it)"
+    assert set(got) == set(want)
+    for key, (cand, q) in want.items():
+        assert got[key][0] == cand and got[key][1] == pytest.approx(q), key
+    assert con.execute("select max(position_error_mm) from matches").fetchone()[0] <= 5

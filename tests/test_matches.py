@@ -72,3 +72,22 @@ def test_cover_mode_without_a_common_grasp_searches_everything(tmp_path):
     assert best_common(want, qs, list(fam)) is None
     assert stats["searched"] == "all"
     _assert_equal(got, want)
+
+
+@pytest.mark.parametrize("mode", ["full", "cover"])
+def test_join_with_a_position_tolerance_equals_brute_force(tmp_path, mode):
+    def run(folder, *more):
+        folder.mkdir()
+        rng = np.random.default_rng(11)
+        return join_and_brute_force(family(rng, per_part=500), rng, _cfg(f"matches.mode={mode}", *more), folder,
+                                    q_decimals=3)
+
+    got, want, con, stats, qs = run(tmp_path / "on", "matches.position_tolerance_mm=6")
+    _, loose, _, _, _ = run(tmp_path / "off")
+    if mode == "full":
+        _assert_equal(got, want)
+        assert con.execute("select max(position_error_mm) from matches").fetchone()[0] <= 6
+        assert 500 < len(want) < 0.8 * len(loose), "the tolerance should remove some matches, not all"
+    else:
+        parts = sorted({k[0] for k in qs})
+        assert best_common(got, qs, parts) == best_common(want, qs, parts)

@@ -26,6 +26,8 @@ def test_report_is_self_contained(plates_run):
     for name in examples.SHAPES:
         assert page.count(name) >= 4         # parts table, design, Fig. 6, Fig. 7
     assert "rotary DoF needed" in page and "(Fig. 6)" in page and "(Fig. 7)" in page
+    assert "Physics per part" in page and page.count("sag under its own weight") == 0   # titles are in the PNGs
+    assert len(list((plates_run / "figures" / "sag").glob("*.png"))) == len(examples.SHAPES)
     assert (plates_run / "figures" / "clamps.json").exists()
 
 
@@ -39,8 +41,8 @@ def test_report_in_headless_chromium(plates_run, tmp_path):
     body = re.search(r"<body([^>]*)>", proc.stdout)
     assert body, proc.stdout[:500]
     attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', body.group(1)))
-    # 3 boundary bands, 3 distributions, one grasp on 3 parts
-    assert int(attrs["images"]) == 9 and attrs["loaded"] == attrs["images"], attrs
+    # 3 boundary bands, 3 distributions, one grasp on 3 parts and its 3 sag maps
+    assert int(attrs["images"]) == 12 and attrs["loaded"] == attrs["images"], attrs
     assert attrs["errors"] == "0"
     assert not re.search(r"CONSOLE.*(Error|Uncaught)", proc.stderr)
     for name in examples.SHAPES:

@@ -35,12 +35,25 @@ OTHER = {
     "matches.mode": "full",
     "matches.bins_per_range": 3,
     "matches.memory_gib": 3.0,
+    "matches.position_tolerance_mm": 20.0,
+    "cover.rank": "epsilon",
+    "cover.physics_top": 3,
+    "physics.cone_edges": 6,
+    "physics.acceleration_g": 0.5,
+    "physics.clamp_force_n": 300.0,
+    "physics.pad_radius_mm": 25.0,
+    "physics.youngs_modulus_gpa": 70.0,
+    "physics.poisson": 0.33,
+    "physics.density_kg_m3": 2700.0,
+    "physics.thickness_mm": 1.5,
 }
-KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches") for k in config.DEFAULTS[s]]
+KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches", "cover", "physics")
+        for k in config.DEFAULTS[s]]
 # every table a stage after parts writes, with the columns that order its rows
 TABLES = {"boundary": ["part", "face"], "quality/window.parquet": ["part"],
           "candidates": ["part", "candidate"], "matches.parquet": ["part", "candidate", "match_part"],
-          "cover.parquet": ["part", "candidate"], "design.parquet": ["grasp", "part", "clamp"]}
+          "cover.parquet": ["part", "candidate"], "ranking.parquet": ["part", "candidate"],
+          "design.parquet": ["grasp", "part", "clamp"], "deflection.parquet": ["grasp", "part", "x", "y", "z"]}
 
 
 def _outputs(out):

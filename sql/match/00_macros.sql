@@ -16,6 +16,13 @@
 -- (chirality -1 against +1, where 0 is a contact within tolerance of the plane).
 -- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
 -- when there is none).
+-- position_ok: the contacts' position error (position_error, a function the Python layer
+-- registers: the largest contact distance after the best rigid alignment, mm) within
+-- pos_tol, always true when pos_tol is 0 (matches.position_tolerance_mm off), and then
+-- position_error is never called. Two contacts each within e of their partners are at a
+-- distance within 2 e of theirs, so a side more than 2 pos_tol off fails first (a scalar).
+-- range_low / range_high: a side's match range, [s (1 - tol), s (1 + tol)], narrowed to
+-- s -+ 2 pos_tol when the position tolerance is on and tighter.
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
 create or replace temp macro bin_from(side, tol, u) as cast(floor(ln(side * (1 - tol)) / u - 1e-9) as integer);
 create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + tol)) / u + 1e-9) as integer);
@@ -54,3 +61,14 @@ create or replace temp macro further_error(r_dist, m_dist) as
 create or replace temp macro further_cos(r_polar, r_azimuth, m_polar, m_azimuth) as
     coalesce(list_min(list_transform(range(1, len(r_polar) + 1),
                                      lambda k: axis_cos(r_polar[k], r_azimuth[k], m_polar[k], m_azimuth[k]))), 1.0);
+create or replace temp macro position_ok(
+        r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height, pos_tol) as
+    case when pos_tol <= 0 then true
+         when abs(m_side_0 - r_side_0) > 2 * pos_tol or abs(m_side_1 - r_side_1) > 2 * pos_tol
+              or abs(m_side_2 - r_side_2) > 2 * pos_tol then false
+         else position_error(r_side_0, r_side_1, r_side_2, r_dist, r_height,
+                             m_side_0, m_side_1, m_side_2, m_dist, m_height) <= pos_tol end;
+create or replace temp macro range_low(side, tol, pos_tol) as
+    case when pos_tol > 0 then greatest(side * (1 - tol), side - 2 * pos_tol) else side * (1 - tol) end;
+create or replace temp macro range_high(side, tol, pos_tol) as
+    case when pos_tol > 0 then least(side * (1 + tol), side + 2 * pos_tol) else side * (1 + tol) end;

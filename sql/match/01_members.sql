@@ -9,7 +9,8 @@
 select
     part, candidate, view, q,
     side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
-    further_dist, further_chirality, further_polar, further_azimuth, list_sum(further_dist) as further_sum,
+    further_dist, further_chirality, further_polar, further_azimuth, further_height,
+    list_sum(further_dist) as further_sum,
     bin_0, bin_1, bin_2,
     member_rank * 1024 + view as member_order
 from member_features

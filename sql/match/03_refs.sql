@@ -7,7 +7,8 @@ with reaching as (
     select
         part, candidate, q,
         side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
-        further_dist, further_chirality, further_polar, further_azimuth, list_sum(further_dist) as further_sum,
+        further_dist, further_chirality, further_polar, further_azimuth, further_height,
+        list_sum(further_dist) as further_sum,
         bin_from(side_0, $tol, $u) as from_0, bin_to(side_0, $tol, $u) as to_0,
         bin_from(side_1, $tol, $u) as from_1, bin_to(side_1, $tol, $u) as to_1,
         bin_from(side_2, $tol, $u) as from_2, bin_to(side_2, $tol, $u) as to_2

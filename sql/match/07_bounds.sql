@@ -3,7 +3,7 @@
 -- match is better), and whether the core's best member is a match (core_match, exact
 -- test), with its q (core_q: the best match is at least this good). A part where no
 -- member in reach can pass the axis test (axes_within) is not reached.
--- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg
+-- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg, $pos_tol
 select
     r.part, r.candidate, r.q, t.match_part, r.group_id,
     u.q as q_max,
@@ -14,7 +14,9 @@ select
         $tol, $cos_cone)
         and further_match(r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth,
                           k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth,
-                          $tol, $cos_cone), false) as core_match,
+                          $tol, $cos_cone)
+        and position_ok(r.side_0, r.side_1, r.side_2, r.further_dist, r.further_height,
+                        k.side_0, k.side_1, k.side_2, k.further_dist, k.further_height, $pos_tol), false) as core_match,
     k.q as core_q
 from refs as r
 join reach as t

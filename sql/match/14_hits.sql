@@ -2,7 +2,9 @@
 -- list within ranks $lo..$hi that passes the exact test; that member is its best match.
 -- For n >= 4 clamps the further distances' sums are compared first (a scalar: every
 -- further distance within +-tol puts the sum within +-tol, with 1e-9 for rounding).
--- input tables: open, refs, lists; parameters: $lo, $hi, $tol, $cos_cone
+-- With matches.position_tolerance_mm set ($pos_tol > 0) the contacts' position error
+-- after the best rigid alignment is within it too (position_ok).
+-- input tables: open, refs, lists; parameters: $lo, $hi, $tol, $cos_cone, $pos_tol
 select o.part, o.candidate, o.match_part, min(l.member_order) as member_order
 from open as o
 join refs as r
@@ -16,4 +18,6 @@ where grasp_match(
   and (r.further_sum is null or abs(l.further_sum - r.further_sum) <= $tol * r.further_sum * (1 + 1e-9))
   and further_match(r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth,
                     l.further_dist, l.further_chirality, l.further_polar, l.further_azimuth, $tol, $cos_cone)
+  and position_ok(r.side_0, r.side_1, r.side_2, r.further_dist, r.further_height,
+                  l.side_0, l.side_1, l.side_2, l.further_dist, l.further_height, $pos_tol)
 group by all
