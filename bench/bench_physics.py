@@ -55,15 +55,17 @@ def _placements(doc):
                          "epsilon": pl["epsilon"], "epsilon_reason": pl["epsilon_reason"],
                          "largest_load_n": max(pl["clamp_load_n"]) if pl["clamp_load_n"] else None,
                          "load_direction": pl["load_direction"], "safety_factor": pl["safety_factor"],
-                         "sag_mm": pl["sag_mm"], "flat": pl["sag_model"].endswith("flat sheet"),
+                         "sag_mm": pl["sag_mm"], "flat": "flat sheet" in pl["sag_model"],
                          "held_area_fraction": pl["sag_held_area_fraction"],
                          "position_error_mm": max(pl["position_error_mm"])})
     return rows
 
 
-def design(repeat):
+def design(repeat, only=None):
     out = {}
     for label, (parts, config, sets) in FAMILIES.items():
+        if only and label not in only:
+            continue
         if not parts.is_dir():
             print(f"{label}: {parts} is absent, skipped", flush=True)
             continue
@@ -86,9 +88,10 @@ def design(repeat):
         for r in rows:
             eps = f"{r['epsilon']:.4f}" if not r["epsilon_reason"] else f"0 ({r['epsilon_reason']})"
             load = f"{r['largest_load_n']:.1f} N ({r['load_direction']})" if r["largest_load_n"] else "not held"
+            sag = "no plate value" if r["sag_mm"] is None else f"{r['sag_mm']:.2f} mm"
             print(f"    grasp {r['grasp']} {r['part']}: {r['mass_kg']:.3f} kg, t {r['thickness_mm']:.2f} mm; "
                   f"epsilon {eps}; largest load {load}, safety factor {r['safety_factor']:.1f}; sag "
-                  f"{r['sag_mm']:.2f} mm ({'flat' if r['flat'] else 'not flat'}, {100 * r['held_area_fraction']:.0f} % "
+                  f"{sag} ({'flat' if r['flat'] else 'not flat'}, {100 * r['held_area_fraction']:.0f} % "
                   f"of the area modelled); position error {r['position_error_mm']:.2f} mm", flush=True)
     return out
 
@@ -122,10 +125,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("what", choices=("design", "rank"))
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--family", action="append", help="design: only these labels (default: all)")
     a = ap.parse_args(argv)
     if not (SHARED / "parts").is_dir():
         sys.exit(f"{SHARED}/parts is absent")
-    res = design(a.repeat) if a.what == "design" else rank(a.repeat)
+    res = design(a.repeat, a.family) if a.what == "design" else rank(a.repeat)
     path = ROOT / "bench/out/physics.json"
     path.parent.mkdir(exist_ok=True)
     old = json.loads(path.read_text()) if path.exists() else {}

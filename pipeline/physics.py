@@ -274,7 +274,7 @@ class Plate:
         self.points = part.vertices[used]                   # mesh vertex -> part coordinates
         self.mesh = MeshTri(np.ascontiguousarray(((self.points - o) @ axes.T).T),
                             np.ascontiguousarray(inv.reshape(-1, 3).T))
-        self.basis = Basis(self.mesh, ElementTriMorley())
+        self.basis = Basis(self.mesh, ElementTriMorley(), intorder=2)   # exact for P2: dd(u) is constant
         e_mpa = float(ph["youngs_modulus_gpa"]) * 1e3
         nu = float(ph["poisson"])
         self.rigidity = e_mpa * t ** 3 / (12.0 * (1.0 - nu ** 2))   # D, N mm
@@ -293,10 +293,13 @@ class Plate:
         self.unit_load = asm(unit, self.basis)
         self.pressure = float(ph["density_kg_m3"]) * 1e-9 * G * t      # N/mm^2 of sheet
         self.pad_radius = float(ph["pad_radius_mm"])
+        # components of triangles through shared edges (two pieces that touch at a vertex
+        # only are two components: a plate cannot carry a moment through a point)
         m = self.mesh
-        g = sp.csr_matrix((np.ones(m.facets.shape[1]), (m.facets[0], m.facets[1])),
-                          shape=(m.p.shape[1], m.p.shape[1]))
-        self.component = connected_components(g, directed=False)[1]
+        inner = m.f2t[1] >= 0
+        nt = m.t.shape[1]
+        g = sp.csr_matrix((np.ones(int(inner.sum())), (m.f2t[0, inner], m.f2t[1, inner])), shape=(nt, nt))
+        self.tri_component = connected_components(g, directed=False)[1]
         a, b, c = m.p[:, m.t[0]], m.p[:, m.t[1]], m.p[:, m.t[2]]
         self.tri_area = 0.5 * np.abs((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
 
@@ -326,6 +329,21 @@ class Plate:
             fixed.update(np.argsort(d)[:3].tolist())
         return np.array(sorted(fixed))
 
+    def _vertices_of(self, triangles):
+        """Mask of the mesh vertices of the triangles in mask ``triangles``."""
+        out = np.zeros(self.mesh.p.shape[1], dtype=bool)
+        out[self.mesh.t[:, triangles].reshape(-1)] = True
+        return out
+
+    def _holds(self, fixed):
+        """Whether fixed vertices ``fixed`` (of one component) hold it: three or more, not on
+        one line (a plate fixed along a line only, or at a point, turns about it)."""
+        if len(fixed) < 3:
+            return False
+        xy = self.mesh.p[:, fixed].T
+        sv = np.linalg.svd(xy - xy.mean(axis=0), compute_uv=False)
+        return bool(sv[1] > 1e-3 * max(sv[0], 1e-12))
+
     def sag(self, points, faces):
         """Deflection under the part's weight held at pads around ``points (n, 3)`` (part
         coordinates) on part ``faces (n,)``.
@@ -338,17 +356,31 @@ class Plate:
         """
         m = self.mesh
         fixed = np.unique(np.concatenate([self._pad_vertices(p, f) for p, f in zip(points, faces)]))
-        held = np.isin(self.component, np.unique(self.component[fixed]))
         pad = np.zeros(m.p.shape[1], dtype=bool)
         pad[fixed] = True
-        # the components no pad holds are left out (every degree of freedom fixed)
-        vertex_fixed = pad | ~held
-        facet_fixed = (pad[m.facets[0]] & pad[m.facets[1]]) | ~held[m.facets[0]]
-        held_area = float(self.tri_area[held[m.t[0]]].sum())
+        comp = self.tri_component
+        # a component is held when its pads fix three or more of its vertices off one line
+        touched = np.unique(comp[pad[m.t].any(axis=0)])
+        held_comp = [c for c in touched if self._holds(np.flatnonzero(pad & self._vertices_of(comp == c)))]
+        held_tri = np.isin(comp, held_comp)
+        in_held = self._vertices_of(held_tri)
+        # the pieces no pad holds are left out: every degree of freedom not shared with a held piece fixed
+        vertex_fixed = pad | ~in_held
+        facet_held = held_tri[m.f2t[0]] | ((m.f2t[1] >= 0) & held_tri[np.maximum(m.f2t[1], 0)])
+        facet_fixed = (pad[m.facets[0]] & pad[m.facets[1]]) | ~facet_held
+        held_area = float(self.tri_area[held_tri].sum())
+        if held_area == 0:
+            return {"sag_mm": None, "sag_at": None, "deflection": np.zeros(m.p.shape[1]),
+                    "model": self.model + "; no piece of the plate is held at three points off one line, "
+                                          "so there is no plate value", "held_area_fraction": 0.0}
         w = self.deflection(vertex_fixed, facet_fixed, self.pressure * self.total_area / held_area)
         k = int(np.argmax(np.abs(w)))
+        model = self.model
+        if held_area < 0.5 * self.total_area:
+            model += (f"; the plate holds only {100 * held_area / self.total_area:.0f} % of the part's area (the "
+                      "rest is walls or pieces no pad holds), so the value describes that piece only")
         return {"sag_mm": float(abs(w[k])), "sag_at": self.points[k].tolist(), "deflection": w,
-                "model": self.model, "held_area_fraction": held_area / self.total_area}
+                "model": model, "held_area_fraction": held_area / self.total_area}
 
 
 # --- one placement ---------------------------------------------------------------------------
@@ -361,11 +393,15 @@ class Evaluator:
 
     ``evaluate(part, points, normals, faces, transform, gripper)`` gives one placement's
     values (the part's labelled contacts in part coordinates, ``transform`` part ->
-    gripper, ``gripper`` the gripper's contacts); ``seconds`` is the time spent in it.
+    gripper, ``gripper`` the gripper's contacts); ``only`` (``epsilon``, ``load`` or
+    ``sag``: what a rank compares) computes that value alone. ``seconds`` is the time spent
+    in it, ``placements`` the number computed (a placement met again is not recomputed),
+    ``deflections[(part, faces)]`` the deflection at the plate's vertices
+    (``plate(part).points``).
     """
 
-    def __init__(self, cfg, sag=True):
-        self.cfg, self.sag = cfg, sag
+    def __init__(self, cfg, only=None):
+        self.cfg, self.only = cfg, only
         self.props, self.plates, self.seconds, self.placements = {}, {}, 0.0, 0
         self._memo, self.deflections = {}, {}
 
@@ -374,46 +410,51 @@ class Evaluator:
             self.plates[part.name] = Plate(part, self.cfg)
         return self.plates[part.name]
 
+    def _wants(self, what):
+        return self.only in (None, what)
+
     def evaluate(self, part, points, normals, faces, transform, gripper):
-        """Epsilon, clamp loads, safety factor, sag (unless the evaluator's ``sag`` is false)
-        and position error of one placement (a JSON-ready dict)."""
+        """Epsilon, clamp loads and safety factor, sag, and position error of one placement
+        (a JSON-ready dict)."""
         import time
 
         t0 = time.perf_counter()
-        sag = self.sag
-        key = (part.name, tuple(int(f) for f in faces), sag)
-        if key in self._memo:
-            out = dict(self._memo[key])
-            out["position_error_mm"] = position_error(np.asarray(gripper), np.asarray(points, float)).tolist()
-            return out
+        key = (part.name, tuple(int(f) for f in faces))
+        points, normals = np.asarray(points, float), np.asarray(normals, float)
+        if key not in self._memo:
+            self._memo[key] = self._physics(part, points, normals, faces, transform, key)
+            self.placements += 1
+        out = dict(self._memo[key])
+        out["position_error_mm"] = position_error(np.asarray(gripper, float), points).tolist()
+        self.seconds += time.perf_counter() - t0
+        return out
+
+    def _physics(self, part, points, normals, faces, transform, key):
         cfg, ph = self.cfg, self.cfg["physics"]
         if part.name not in self.props:
             self.props[part.name] = mass_properties(part, cfg)
         mp = self.props[part.name]
-        points, normals = np.asarray(points, float), np.asarray(normals, float)
         mu, s = float(cfg["matches"]["friction"]), int(ph["cone_edges"])
-        eps, why = epsilon(points, normals, mp["centroid"], mp["radius_mm"], mu, s)
-        loads, direction = clamp_loads(points, normals, mp["centroid"], mp["mass_kg"],
-                                       np.asarray(transform)[:3, :3], mu, s, float(ph["acceleration_g"]))
-        held = bool(np.isfinite(loads).all())
-        out = {
-            "epsilon": eps, "epsilon_reason": why,
-            "mass_kg": mp["mass_kg"], "thickness_mm": mp["thickness_mm"],
-            "clamp_load_n": loads.tolist() if held else None,
-            "load_direction": direction if held else None,
-            "safety_factor": float(ph["clamp_force_n"]) / float(loads.max()) if held else 0.0,
-            "load_reason": None if held else "the clamps cannot hold the part in its friction cones",
-        }
-        if sag:
-            r = self.plate(part).sag(points, faces)
+        out = {"mass_kg": mp["mass_kg"], "thickness_mm": mp["thickness_mm"]}
+        if self._wants("epsilon"):
+            eps, why = epsilon(points, normals, mp["centroid"], mp["radius_mm"], mu, s)
+            out.update({"epsilon": eps, "epsilon_reason": why})
+        if self._wants("load"):
+            loads, direction = clamp_loads(points, normals, mp["centroid"], mp["mass_kg"],
+                                           np.asarray(transform)[:3, :3], mu, s, float(ph["acceleration_g"]))
+            held = bool(np.isfinite(loads).all())
+            out.update({
+                "clamp_load_n": loads.tolist() if held else None,
+                "load_direction": direction if held else None,
+                "safety_factor": float(ph["clamp_force_n"]) / float(loads.max()) if held else 0.0,
+                "load_reason": None if held else "the clamps cannot hold the part in its friction cones",
+            })
+        if self._wants("sag"):
+            plate = self.plate(part)
+            r = plate.sag(points, faces)
             out.update({"sag_mm": r["sag_mm"], "sag_at": r["sag_at"], "sag_model": r["model"],
-                        "sag_held_area_fraction": r["held_area_fraction"]})
-            self.deflections[key[:2]] = r["deflection"]
-        self._memo[key] = out
-        self.placements += 1
-        out = dict(out)
-        out["position_error_mm"] = position_error(np.asarray(gripper), points).tolist()
-        self.seconds += time.perf_counter() - t0
+                        "sag_flat": plate.flat, "sag_held_area_fraction": r["held_area_fraction"]})
+            self.deflections[key] = r["deflection"]
         return out
 
 
@@ -421,5 +462,6 @@ def rank_value(placements, rank):
     """The worst-part value of ``rank`` over a grasp's placements, signed so that larger is
     better: the least epsilon, minus the largest sag, the least safety factor."""
     field = {"epsilon": "epsilon", "sag": "sag_mm", "load": "safety_factor"}[rank]
-    values = [RANK_SIGN[rank] * float(p[field]) for p in placements]
+    # a part with no plate value (no piece held at three points) ranks as an infinite sag
+    values = [RANK_SIGN[rank] * (float(p[field]) if p[field] is not None else math.inf) for p in placements]
     return min(values)

@@ -14,9 +14,11 @@ The cover first minimises the number of grasps, as with ``q``. Then:
 
 The values: ``epsilon`` (the least over the parts), ``sag`` (the largest sag), ``load``
 (the least safety factor). Physics is computed on those few grasps, not on the millions
-of candidates: ``ranking.parquet`` lists every grasp evaluated with its values.
+of candidates, and only the value the rank compares: ``ranking.parquet`` lists every
+grasp evaluated with it (the other value columns null).
 """
-import numpy as np
+import math
+
 import pyarrow as pa
 
 from . import cover, design, physics
@@ -74,7 +76,7 @@ def choose(con, chosen, loaded, cfg, clamps, own=()):
     evaluator : pipeline.physics.Evaluator
     """
     rank, top = cfg["cover"]["rank"], int(cfg["cover"]["physics_top"])
-    evaluator = physics.Evaluator(cfg, sag=rank == "sag")      # sag only where it ranks
+    evaluator = physics.Evaluator(cfg, only=rank)      # the value the rank compares, alone
     names = sorted(loaded)
     row = lambda r: {"parts": tuple(r[2]), "part": r[0], "candidate": r[1], "worst_q": r[3]}
     if chosen["common"]:
@@ -124,8 +126,10 @@ def _table(done, rank):
         cols["parts"].append(list(row["parts"]))
         cols["worst_q"].append(float(row["worst_q"]))
         cols["rank_value"].append(float(value))
-        cols["worst_epsilon"].append(min(p["epsilon"] for p in pls))
-        cols["largest_sag_mm"].append(max(p["sag_mm"] for p in pls) if "sag_mm" in pls[0] else None)
-        cols["least_safety_factor"].append(min(p["safety_factor"] for p in pls))
+        cols["worst_epsilon"].append(min(p["epsilon"] for p in pls) if "epsilon" in pls[0] else None)
+        cols["largest_sag_mm"].append(max(math.inf if p["sag_mm"] is None else p["sag_mm"] for p in pls)
+                                      if "sag_mm" in pls[0] else None)
+        cols["least_safety_factor"].append(min(p["safety_factor"] for p in pls) if "safety_factor" in pls[0]
+                                           else None)
     types = {"part": pa.string(), "candidate": pa.int64(), "parts": pa.list_(pa.string())}
     return pa.table({k: pa.array(v, types.get(k, pa.float64())) for k, v in cols.items()})

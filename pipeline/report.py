@@ -281,7 +281,7 @@ def write(out, loaded, result, doc):
                 html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
                 if deflection is not None:
                     mine = (deflection["grasp"] == gi) & (deflection["part"] == name)
-                    if mine.any():
+                    if mine.any() and pl["sag_mm"] is not None:
                         path = out / "figures" / "sag" / f"{gi}-{store.part_name(name)}.png"
                         deflection_figure(by_name[name], pl, {c: v[mine] for c, v in deflection.items()}, gi, path)
                         html_g.append(_img(path, f"sag of grasp {gi} on {name}"))

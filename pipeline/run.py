@@ -329,6 +329,7 @@ def _design(ctx):
     ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
     ctx.physics_seconds = ev.seconds
     ctx.log(f"design: physics of {ev.placements} placements ({ev.seconds:.1f} s)")
+    _physics_warnings(ctx)
     ctx.before_writing()
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
     store.write_table(design.table(ctx.doc), ctx.out / "design.parquet")
@@ -336,10 +337,24 @@ def _design(ctx):
     return {"checked": ctx.checked, "physics_seconds": ev.seconds}
 
 
+def _physics_warnings(ctx):
+    force = ctx.cfg["physics"]["clamp_force_n"]
+    for gi, g in enumerate(ctx.doc["grasps"]):
+        for name, pl in g["placements"].items():
+            if pl["epsilon_reason"]:
+                ctx.warn(f"grasp {gi}, part {name}: epsilon is 0: {pl['epsilon_reason']}")
+            if pl["safety_factor"] < 1:
+                need = f"{max(pl['clamp_load_n']):.0f} N" if pl["clamp_load_n"] else "more than any force"
+                ctx.warn(f"grasp {gi}, part {name}: a clamp must press with {need} to hold the part at "
+                         f"{ctx.cfg['physics']['acceleration_g']} g, more than physics.clamp_force_n = {force} N "
+                         f"(safety factor {pl['safety_factor']:.2f})")
+
+
 def _design_back(ctx, record):
     ctx.doc = json.loads((ctx.out / "design.json").read_text())
     ctx.checked = record["checked"]
     ctx.physics_seconds = record.get("physics_seconds")
+    _physics_warnings(ctx)
 
 
 def _result(ctx):

@@ -284,3 +284,23 @@ def test_rank_by_sag_without_a_common_grasp_keeps_the_minimum_cover(tmp_path):
         # the set's grasp with the smallest largest sag stands for it, and the design agrees
         assert g["rank_value"] == max(r["rank_value"] for r in mine)
         assert -max(pl["sag_mm"] for pl in g["placements"].values()) == pytest.approx(g["rank_value"], rel=1e-9)
+
+
+def _two_squares_touching_at_a_corner():
+    a = square(8, a=400.0)
+    v = np.concatenate([a.vertices, a.vertices + [400.0, 400.0, 0.0]])
+    f = np.concatenate([a.faces, a.faces + len(a.vertices)])
+    # merge the shared corner: (400, 400) of the first is (400, 400) of the second's origin
+    corner_a = int(np.argmin(np.linalg.norm(a.vertices - [400.0, 400.0, 0.0], axis=1)))
+    f = np.where(f == len(a.vertices), corner_a, f)
+    return _part(v, f, "pinched")
+
+
+def test_a_piece_touching_at_one_vertex_is_not_held_through_it():
+    part = _two_squares_touching_at_a_corner()
+    pts = np.array([[50.0, 50, 0], [350, 50, 0], [200, 350, 0]])      # pads on the first square only
+    faces = [int(np.argmin(np.linalg.norm(part.vertices[part.faces].mean(axis=1) - p, axis=1))) for p in pts]
+    r = physics.Plate(part, CFG).sag(pts, faces)
+    # the second square would turn about the shared corner: it is left out, not a huge sag
+    assert r["held_area_fraction"] == pytest.approx(0.5)
+    assert 0 < r["sag_mm"] < 50
