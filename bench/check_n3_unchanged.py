@@ -31,13 +31,24 @@ def _design(out):
             for g in doc["grasps"]]
 
 
-def _rows(out, what, order):
+def _columns(out, what):
     con = duckdb.connect()
     path = str(out / what) if what.endswith(".parquet") else str(out / what / "*" / "*.parquet")
     desc = con.execute(f"select * from read_parquet('{path}', hive_partitioning=false) limit 0").description
-    cols = [d[0] for d in desc if not d[0].startswith("further_")]
+    return [d[0] for d in desc if not d[0].startswith("further_")]
+
+
+def _rows(out, what, order, cols):
+    con = duckdb.connect()
+    path = str(out / what) if what.endswith(".parquet") else str(out / what / "*" / "*.parquet")
     return con.execute(f"select {', '.join(cols)} from read_parquet('{path}', hive_partitioning=false) "
                        f"order by {order}").fetchall()
+
+
+def _same_rows(new, old, what, order):
+    """Row for row on the columns both trees write (a newer tree may add columns)."""
+    cols = [c for c in _columns(new, what) if c in _columns(old, what)]
+    return _rows(new, what, order, cols) == _rows(old, what, order, cols)
 
 
 def main(argv=None):
@@ -57,12 +68,12 @@ def main(argv=None):
             parts, config = rest.rsplit(":", 1)
             r_new = _run(ROOT, parts, config, tmp / f"{name}-new")
             r_old = _run(old, parts, config, tmp / f"{name}-old")
+            new, prev = tmp / f"{name}-new", tmp / f"{name}-old"
             checks = {
-                "design": _design(tmp / f"{name}-new") == _design(tmp / f"{name}-old"),
-                "cover": _rows(tmp / f"{name}-new", "cover.parquet", "all") == _rows(tmp / f"{name}-old", "cover.parquet", "all"),
-                "matches": _rows(tmp / f"{name}-new", "matches.parquet", "all") == _rows(tmp / f"{name}-old", "matches.parquet", "all"),
-                "candidates": _rows(tmp / f"{name}-new", "candidates", "part, candidate")
-                              == _rows(tmp / f"{name}-old", "candidates", "part, candidate"),
+                "design": _design(new) == _design(prev),
+                "cover": _same_rows(new, prev, "cover.parquet", "all"),
+                "matches": _same_rows(new, prev, "matches.parquet", "all"),
+                "candidates": _same_rows(new, prev, "candidates", "part, candidate"),
             }
             same &= all(checks.values())
             print(f"{name}: " + ", ".join(f"{k} {'identical' if v else 'DIFFERENT'}" for k, v in checks.items())

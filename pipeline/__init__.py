@@ -16,3 +16,10 @@ _os.environ.setdefault(
 )
 
 __version__ = "0.1.0"
+
+
+def open_run(folder):
+    """The tables of a run folder as polars LazyFrames (see :mod:`pipeline.api`)."""
+    from .api import open_run as _open
+
+    return _open(folder)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import descent, design, figures, store
+from . import descent, design, figures, store, viewer
 
 
 def clamp_table(doc):
@@ -193,12 +193,17 @@ window.addEventListener("load", function () {
   document.body.dataset.errors = document.body.dataset.errors || "0"; });
 </script>"""
 
+# the page may load nothing: every script, style and image is inline (a data URI)
+CSP = ("<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline'; "
+       "style-src 'unsafe-inline'; img-src data:\">")
+
 STYLE = """<style>
 body { font: 14px/1.4 sans-serif; margin: 1.5em; color: #222; }
 table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 12px; }
 th, td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
 img { max-width: 100%; margin: 0.3em 0; } .warn { color: #b2182b; }
+.viewer { width: 100%; max-width: 1000px; height: 520px; border: 1px solid #ccc; } .toggles label { margin-right: 1em; }
 section { border-top: 1px solid #ddd; margin-top: 1.5em; }
 </style>"""
 
@@ -256,6 +261,20 @@ def write(out, loaded, result, doc):
                     f"<p>{len(loaded)} parts; window Q_min = {result['window']['q_min']:.4g}, "
                     f"Q_max = {result['window']['q_max']:.4g}; {result['verified_placements']} placements "
                     f"verified; {result['seconds']['total']:.1f} s.</p>")
+    if doc["grasps"]:
+        bands = {}
+        for p in loaded:
+            f = out / "boundary" / store.part_dir(p.name) / "data.parquet"
+            if f.exists():
+                bands[p.name] = pq.read_table(f, columns=["face"])["face"].to_numpy()
+        overlays = []
+        for gi in range(len(doc["grasps"])):
+            path = out / "figures" / "overlay" / f"grasp-{gi}.png"
+            viewer.overlay_figure(doc, by_name, gi, path)
+            overlays.append(_img(path, f"overlay of grasp {gi}"))
+        sections.append(viewer.section(doc, by_name, bands)
+                        + "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
+                        + "".join(overlays) + "</section>")
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
         "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
         "t_junction_edges", "components", "units"]) + "</section>")
@@ -306,7 +325,7 @@ def write(out, loaded, result, doc):
     sections.append("<section><h2>Window per part</h2>" + _table(list(window.values()), [
         "part", "boundary_triangles", "q_max_part", "q_min_part", "window_source", "candidates"]) + "</section>")
     sections.append(_descent_section(result.get("descent") or {}))
-    page = ("<!doctype html><html><head><meta charset=\"utf-8\"><title>smcog report</title>" + STYLE
+    page = ("<!doctype html><html><head><meta charset=\"utf-8\">" + CSP + "<title>smcog report</title>" + STYLE
             + "</head><body>" + "".join(sections) + CHECK + "</body></html>")
     store.write_text(page, out / "report.html")
     store.write_text(json.dumps(rows, indent=1), out / "figures" / "clamps.json")

@@ -19,6 +19,7 @@
     out/design.json, out/design.parquet      the verified end-effector design, with the
                                              physics of every placement (pipeline.physics)
     out/deflection.parquet                   the sag of every placement at the plate's vertices
+    out/design.glb, out/design.step          the design for other tools (pipeline.export)
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
 
@@ -46,8 +47,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import (boundary, candidates, config, cover, descent, design, figures, matches, parts, physics, quality,
-               rank, report, sql, store)
+from . import (boundary, candidates, config, cover, descent, design, export, figures, matches, parts, physics,
+               quality, rank, report, sql, store)
 from .errors import InputError, MemoryLimitError
 
 
@@ -334,6 +335,8 @@ def _design(ctx):
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
     store.write_table(design.table(ctx.doc), ctx.out / "design.parquet")
     store.write_table(design.deflection_table(ctx.doc, ev), ctx.out / "deflection.parquet")
+    export.write_glb(ctx.doc, {p.name: p for p in ctx.loaded}, ctx.out / "design.glb")
+    export.write_step(ctx.doc, ctx.out / "design.step")
     return {"checked": ctx.checked, "physics_seconds": ev.seconds}
 
 
@@ -418,8 +421,8 @@ STAGES = (
     Stage("matches", ("candidates",), ("matches", "cover.rank", "cover.physics_top") + _DESCENT,
           ("matches.parquet", "descent.parquet"), _matches, _matches_back),
     Stage("cover", ("matches",), ("cover", "physics"), ("cover.parquet", "ranking.parquet"), _cover, _cover_back),
-    Stage("design", ("cover",), ("verify", "physics"), ("design.json", "design.parquet", "deflection.parquet"),
-          _design, _design_back),
+    Stage("design", ("cover",), ("verify", "physics"),
+          ("design.json", "design.parquet", "deflection.parquet", "design.glb", "design.step"), _design, _design_back),
     Stage("report", ("design",), (), ("run.json", "report.html"), _report, _nothing_back),
 )
 

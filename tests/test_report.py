@@ -41,8 +41,8 @@ def test_report_in_headless_chromium(plates_run, tmp_path):
     body = re.search(r"<body([^>]*)>", proc.stdout)
     assert body, proc.stdout[:500]
     attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', body.group(1)))
-    # 3 boundary bands, 3 distributions, one grasp on 3 parts and its 3 sag maps
-    assert int(attrs["images"]) == 12 and attrs["loaded"] == attrs["images"], attrs
+    # 3 boundary bands, 3 distributions, one grasp on 3 parts, its 3 sag maps and its overlay
+    assert int(attrs["images"]) == 13 and attrs["loaded"] == attrs["images"], attrs
     assert attrs["errors"] == "0"
     assert not re.search(r"CONSOLE.*(Error|Uncaught)", proc.stderr)
     for name in examples.SHAPES:
