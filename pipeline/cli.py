@@ -80,7 +80,8 @@ def main(argv=None):
             print(f"error: {e}", file=sys.stderr)
             return 2
     from . import config, run
-    log = (lambda *a, **k: None) if args.quiet else (
+    from .progress import TerminalLog
+    log = (lambda *a, **k: None) if args.quiet else TerminalLog() if sys.stderr.isatty() else (
         lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True))
     try:
         cfg = config.load(args.config, args.overrides)

@@ -55,7 +55,7 @@ import time
 
 import numpy as np
 
-from . import features, physics, sql, store
+from . import features, physics, progress, sql, store
 from .candidates import bin_width
 
 def _list_matrix(arr, rows):
@@ -149,6 +149,7 @@ def _rounds(con, p, log, level):
         dt = time.perf_counter() - tr
         log(f"matches: level {level} ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched "
             f"({dt:.1f} s, {open_probes / max(dt, 1e-9):,.0f} probes/s)")
+        progress.report(log, f"matches: level {level} probes closed", asked - still, asked, "probes")
         open_probes = still
         hits_total += hits
         rounds += 1

@@ -13,12 +13,11 @@ the whole distribution (the paper's Fig. 7) comes from a uniform random sample o
 n-subsets and is marked ``exact = false`` in the histogram table.
 """
 from dataclasses import asdict, dataclass, field
-import time
 from math import comb
 
 import numpy as np
 
-from . import kernels, subsets
+from . import kernels, progress, subsets
 from .errors import InputError
 
 BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
@@ -270,20 +269,14 @@ def histogram_table(windows, cfg, v_max, sample_bins=100):
 
 
 class Progress:
-    """Rows done, rate and ETA of one pass, logged at most every ``every`` seconds."""
+    """Rows done of one pass, reported through :func:`pipeline.progress.report` (a bar on
+    a terminal, else a line with the rate and ETA every few seconds)."""
 
-    def __init__(self, log, what, every=2.0):
-        self.log, self.what, self.every = log, what, every
-        self.t0 = self.last = time.perf_counter()
+    def __init__(self, log, what):
+        self.log, self.what = log, what
 
     def __call__(self, done, total):
-        now = time.perf_counter()
-        if now - self.last < self.every and done < total:
-            return
-        self.last = now
-        rate = done / max(now - self.t0, 1e-9)
-        eta = (total - done) / rate if rate > 0 else float("inf")
-        self.log(f"{self.what}: rows {done:,}/{total:,} ({rate:,.0f} rows/s, ETA {eta:.0f} s)")
+        progress.report(self.log, self.what, done, total, "rows")
 
 
 def window(bands, cfg, rng, log=print):

@@ -21,7 +21,7 @@ import math
 
 import pyarrow as pa
 
-from . import cover, design, physics
+from . import cover, design, physics, progress
 
 
 def _grasp(row, con, loaded, cfg, clamps, own, evaluator):
@@ -36,7 +36,7 @@ def _identity(grasp):
     return frozenset((name, tuple(sorted(pl["faces"]))) for name, pl in grasp["placements"].items())
 
 
-def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None):
+def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None, log=lambda m: None):
     """Physics of the grasps of ``rows`` (cover rows, best first), each physical grasp once,
     at most ``limit`` in all and ``share`` per part set; returns (row, grasp document,
     rank value) triples."""
@@ -52,12 +52,15 @@ def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None)
         seen.add(key)
         per_set[row["parts"]] = per_set.get(row["parts"], 0) + 1
         out.append((row, g, physics.rank_value(list(g["placements"].values()), rank)))
+        progress.report(log, f"cover: grasps ranked by {rank}", len(out), limit, "grasps")
         if len(out) >= limit:
             break
+    if len(out) < limit:          # fewer grasps than the limit: the pass is over
+        progress.report(log, f"cover: grasps ranked by {rank}", limit, limit, "grasps")
     return out
 
 
-def choose(con, chosen, loaded, cfg, clamps, own=()):
+def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
     """Re-choose the cover of :func:`pipeline.cover.choose` by ``cover.rank``.
 
     Parameters
@@ -83,7 +86,7 @@ def choose(con, chosen, loaded, cfg, clamps, own=()):
         rows = [row(r) for r in con.execute(
             "select part, candidate, parts, worst_q from cover where n_parts = $1 "
             "order by worst_q desc, part, candidate limit $2", [len(names), top * len(names)]).fetchall()]
-        done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top)
+        done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top, log=log)
         best = max(done, key=lambda d: (d[2], d[0]["worst_q"]))
         grasps = [dict(best[0], rank_value=best[2])]
     else:
@@ -94,7 +97,7 @@ def choose(con, chosen, loaded, cfg, clamps, own=()):
             "select part, candidate, parts, worst_q from cover "
             "qualify row_number() over (partition by parts order by worst_q desc, part, candidate) <= $1 "
             "order by worst_q desc, part, candidate", [share * len(names)]).fetchall()]
-        done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top, share)
+        done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top, share, log=log)
         best = {}
         for d in done:          # per part set: its grasp with the best value (ties: higher q)
             k = d[0]["parts"]

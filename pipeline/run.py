@@ -48,7 +48,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import (boundary, candidates, config, cover, descent, design, export, figures, matches, parts, physics,
-               quality, rank, report, sql, store)
+               progress, quality, rank, report, sql, store)
 from .errors import InputError, MemoryLimitError
 
 
@@ -263,6 +263,7 @@ def _candidates(ctx):
             for job in [pool.submit(put_cand, w.name, cand), pool.submit(put_view, w.name, view)]:
                 job.result()
             ctx.log(f"candidates: part {w.name}: {cand.num_rows:,} in the window")
+            progress.report(ctx.log, "candidates: parts", ctx.windows.index(w) + 1, len(ctx.windows), "parts")
             del cand, view
     ctx.windows = None
     return {}
@@ -310,7 +311,7 @@ def _cover(ctx):
     if ctx.cfg["cover"]["rank"] != "q" and ctx.chosen["grasps"]:
         t = time.perf_counter()
         ctx.chosen, ranking, ev = rank.choose(con, ctx.chosen, {p.name: p for p in ctx.loaded}, ctx.cfg,
-                                              quality.clamps(ctx.cfg), ctx.summary.own)
+                                              quality.clamps(ctx.cfg), ctx.summary.own, log=ctx.log)
         ctx.chosen["rank"]["seconds"] = time.perf_counter() - t
         ctx.log(f"cover: ranked {ctx.chosen['rank']['evaluated']} grasps by {ctx.cfg['cover']['rank']} "
                 f"({ctx.chosen['rank']['seconds']:.1f} s)")
