@@ -2,9 +2,11 @@
 
 The data flow, one module per stage, top to bottom:
 
-parts -> boundary -> quality -> candidates -> features -> matches -> cover -> design
+parts -> boundary -> quality -> candidates -> features -> matches -> cover (rank) ->
+design (physics, export) -> report (viewer)
 
-Every stage writes Parquet under the run folder (see :mod:`pipeline.store`).
+Every stage writes Parquet under the run folder (see :mod:`pipeline.store`);
+:func:`open_run` reads a run folder's tables back as polars LazyFrames.
 """
 import os as _os
 from pathlib import Path as _Path
