@@ -61,9 +61,10 @@ class Every:
 _PLAIN = Every()
 
 
-def report(log, what, done, total, unit="rows"):
-    """``done`` of ``total`` of pass ``what``: a bar on a terminal, else a line now and then."""
+def report(log, what, done, total, unit="rows", plain=None):
+    """``done`` of ``total`` of pass ``what``: a bar on a terminal, else a line now and then
+    (``plain``: an :class:`Every` of the caller's, else one shared by every pass)."""
     if hasattr(log, "progress"):
         log.progress(what, done, total, unit)
     else:
-        _PLAIN(log, what, done, total, unit)
+        (plain or _PLAIN)(log, what, done, total, unit)

@@ -270,13 +270,13 @@ def histogram_table(windows, cfg, v_max, sample_bins=100):
 
 class Progress:
     """Rows done of one pass, reported through :func:`pipeline.progress.report` (a bar on
-    a terminal, else a line with the rate and ETA every few seconds)."""
+    a terminal, else a line with the rate and ETA at most every ``every`` seconds)."""
 
-    def __init__(self, log, what):
-        self.log, self.what = log, what
+    def __init__(self, log, what, every=2.0):
+        self.log, self.what, self.plain = log, what, progress.Every(every)
 
     def __call__(self, done, total):
-        progress.report(self.log, self.what, done, total, "rows")
+        progress.report(self.log, self.what, done, total, "rows", plain=self.plain)
 
 
 def window(bands, cfg, rng, log=print):
