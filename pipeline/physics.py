@@ -185,18 +185,10 @@ def clamp_loads(points, normals, centroid, mass_kg, axes, mu, s, accel_g):
 
 # --- position error -----------------------------------------------------------------------
 
-def kabsch(p, q):
-    """The rigid motion ``x -> r x + t`` that best maps points ``p`` onto ``q`` (both (n, 3))
-    in least squares, a proper rotation (Kabsch)."""
-    pc, qc = p.mean(axis=0), q.mean(axis=0)
-    u, _, vt = np.linalg.svd((p - pc).T @ (q - qc))
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, qc - r @ pc
-
-
 def position_errors(gripper, part):
-    """:func:`position_error` of many grasps at once: ``gripper, part (g, n, 3)`` -> (g, n)."""
+    """:func:`position_error` of many grasps at once: ``gripper, part (g, n, 3)`` -> (g, n).
+    The best rigid motion is Kabsch's: the SVD ``u s vt`` of the centred cross-covariance,
+    ``r = vt^T diag(1, 1, d) u^T`` with ``d = sign det(vt^T u^T)`` (a proper rotation)."""
     gc, pc = gripper.mean(axis=1, keepdims=True), part.mean(axis=1, keepdims=True)
     a, b = part - pc, gripper - gc
     u, _, vt = np.linalg.svd(np.einsum("gni,gnj->gij", a, b))
@@ -221,8 +213,7 @@ def position_error(gripper, part):
     -------
     (n,) float64
     """
-    r, t = kabsch(part, gripper)
-    return np.linalg.norm(part @ r.T + t - gripper, axis=1)
+    return position_errors(np.asarray(gripper, float)[None], np.asarray(part, float)[None])[0]
 
 
 # --- sag ------------------------------------------------------------------------------------
