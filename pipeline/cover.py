@@ -105,8 +105,9 @@ def _solve(incidence, worst, k=None):
     return res.x[:s] > 0.5
 
 
-def minimum_cover(sets, all_parts):
-    """Exact minimum cover of ``all_parts`` by ``sets``; ties by the best worst grasp.
+def minimum_cover(sets, all_parts, value="worst_q"):
+    """Exact minimum cover of ``all_parts`` by ``sets``; ties by the best worst grasp
+    (each set's ``value``, larger is better: its worst-part q, or a physics rank's value).
 
     Lexicographic, as two integer programs on HiGHS (``scipy.optimize.milp``): the
     fewest sets ``k`` covering every part; then, among covers of ``k`` sets, one whose
@@ -125,7 +126,7 @@ def minimum_cover(sets, all_parts):
             incidence[index[p], j] = 1.0
     if not (incidence.sum(axis=1) > 0).all():
         return None
-    worst = np.array([s["worst_q"] for s in sets], dtype=np.float64)
+    worst = np.array([s[value] for s in sets], dtype=np.float64)
     keep = np.flatnonzero(_undominated(incidence, worst))
     incidence, worst = incidence[:, keep], worst[keep]
     fewest = _solve(incidence, worst)

@@ -76,7 +76,6 @@ def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
         The cover, each grasp with ``rank_value``; ``rank`` says how it was chosen.
     evaluated : pyarrow.Table
         ``ranking.parquet``: every grasp evaluated, its parts and values.
-    evaluator : pipeline.physics.Evaluator
     """
     rank, top = cfg["cover"]["rank"], int(cfg["cover"]["physics_top"])
     evaluator = physics.Evaluator(cfg, only=rank)      # the value the rank compares, alone
@@ -104,14 +103,11 @@ def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
             if k not in best or (d[2], d[0]["worst_q"]) > (best[k][2], best[k][0]["worst_q"]):
                 best[k] = d
         floor = min(d[2] for d in done) - 1.0
-        sets = [dict(best[s["parts"]][0], worst_q=best[s["parts"]][2], q_worst=best[s["parts"]][0]["worst_q"])
-                if s["parts"] in best else dict(s, worst_q=floor, q_worst=s["worst_q"])
-                for s in cover.part_sets(con)]
-        picked = cover.minimum_cover(sets, names)
-        grasps = [dict({k: v for k, v in s.items() if k not in ("worst_q", "q_worst")}, worst_q=s["q_worst"],
-                       rank_value=s["worst_q"]) for s in picked]
+        sets = [dict(best[s["parts"]][0], rank_value=best[s["parts"]][2]) if s["parts"] in best
+                else dict(s, rank_value=floor) for s in cover.part_sets(con)]
+        grasps = cover.minimum_cover(sets, names, value="rank_value")
     out = dict(chosen, grasps=grasps, rank={"by": rank, "physics_top": top, "evaluated": len(done)})
-    return out, _table(done, rank), evaluator
+    return out, _table(done, rank)
 
 
 def empty():

@@ -77,7 +77,6 @@ class Context:
     join: dict = None             # the join's statistics (mode, searched)
     descent: dict = None          # how far below the window the search went (pipeline.descent)
     chosen: dict = None           # the cover
-    evaluator: object = None      # the physics of placements met so far (pipeline.physics.Evaluator)
     doc: dict = None              # the design document
     checked: int = 0              # placements verified
     physics_seconds: float = None  # the design's physics (pipeline.physics)
@@ -310,7 +309,7 @@ def _cover(ctx):
     ranking = rank.empty()
     if ctx.cfg["cover"]["rank"] != "q" and ctx.chosen["grasps"]:
         t = time.perf_counter()
-        ctx.chosen, ranking, ev = rank.choose(con, ctx.chosen, {p.name: p for p in ctx.loaded}, ctx.cfg,
+        ctx.chosen, ranking = rank.choose(con, ctx.chosen, {p.name: p for p in ctx.loaded}, ctx.cfg,
                                               quality.clamps(ctx.cfg), ctx.summary.own, log=ctx.log)
         ctx.chosen["rank"]["seconds"] = time.perf_counter() - t
         ctx.log(f"cover: ranked {ctx.chosen['rank']['evaluated']} grasps by {ctx.cfg['cover']['rank']} "
