@@ -181,21 +181,16 @@ def table(doc):
 def deflection_table(doc, evaluator):
     """The sag field of every placement (``deflection.parquet``): per grasp, part and plate
     vertex its position (part coordinates) and deflection ``w`` (mm)."""
-    cols = {k: [] for k in ("grasp", "part", "x", "y", "z", "w")}
+    grasp, part, xyz, w = [], [], [np.empty((0, 3))], [np.empty(0)]
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
-            w = evaluator.deflections[(name, tuple(pl["faces"]))]
-            xyz = evaluator.plates[name].points
-            cols["grasp"].append(np.full(len(w), gi, dtype=np.int64))
-            cols["part"].append(np.full(len(w), name, dtype=object))
-            for k, a in enumerate("xyz"):
-                cols[a].append(xyz[:, k])
-            cols["w"].append(w)
-    if not cols["w"]:
-        return pa.table({"grasp": pa.array([], pa.int64()), "part": pa.array([], pa.string()),
-                         **{a: pa.array([], pa.float64()) for a in "xyzw"}})
-    return pa.table({k: (pa.array(np.concatenate(v).tolist(), pa.string()) if k == "part" else np.concatenate(v))
-                     for k, v in cols.items()})
+            w.append(evaluator.deflections[(name, tuple(pl["faces"]))])
+            xyz.append(evaluator.plates[name].points)
+            grasp += [gi] * len(w[-1])
+            part += [name] * len(w[-1])
+    xyz = np.concatenate(xyz)
+    return pa.table({"grasp": pa.array(grasp, pa.int64()), "part": pa.array(part, pa.string()),
+                     "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "w": np.concatenate(w)})
 
 
 def build(cover, candidates, matches, loaded, cfg, own_windows=(), evaluator=None):
