@@ -68,6 +68,21 @@ def build(w, band, summary, cfg):
     return tables(w.name, w.order[w.subsets[keep]].astype(np.int64), w.values[keep], band, summary, cfg)
 
 
+def write_part(w, band, summary, cfg, put_candidates, put_features, log):
+    """Build part ``w``'s candidates and feature views (:func:`build`) and put them into
+    their stage folders (:class:`pipeline.store.Partitions`), the two side by side (pyarrow
+    releases the GIL); the part's grasps are freed. Returns its candidate count."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    cand, view = build(w, band, summary, cfg)
+    w.subsets = w.values = w.hist = None
+    with ThreadPoolExecutor(2) as pool:
+        for job in [pool.submit(put_candidates, w.name, cand), pool.submit(put_features, w.name, view)]:
+            job.result()
+    log(f"candidates: part {w.name}: {cand.num_rows:,} in the window")
+    return cand.num_rows
+
+
 def tables(name, grasps, values, band, summary, cfg, first=0, level=0):
     """Candidates and feature views of one part's grasps, ids ``first, first + 1, ...``
     in descending measure (ties: the given order).

@@ -6,14 +6,16 @@ line naming the file and the problem; also a run folder another run holds); 3 th
 completed but no one grasp serves every part (the design is then the minimum cover, or
 nothing when some part has no grasp; with the descent on, none down to its floor or
 budget); 4 a design failed its verification; 5 an output could not be written (disk
-full, permissions); 6 DuckDB's memory limit.
+full, permissions); 6 DuckDB's memory limit; 7 (``--ray``) a Ray worker died on every
+try of a task. A Ray cluster that cannot be reached is bad input (2), before anything
+is written.
 """
 import argparse
 import sys
 import time
 from pathlib import Path
 
-from .errors import InputError, MemoryLimitError, VerificationError
+from .errors import InputError, MemoryLimitError, VerificationError, WorkerLostError
 
 
 def _parser():
@@ -26,6 +28,9 @@ def _parser():
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set quality.measure=trace (repeatable)")
     r.add_argument("--quiet", action="store_true", help="print only the result")
+    r.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run each part's stages and the join on the Ray cluster at ADDRESS (its head's "
+                        "HOST:PORT, or auto); the run folder must be on a path every node sees")
     e = sub.add_parser("example", help="write the built-in example family of parts")
     e.add_argument("folder")
     q = sub.add_parser("sql", help="read-only SQL over a run folder (stdin script or a prompt)")
@@ -83,13 +88,20 @@ def main(argv=None):
     from .progress import TerminalLog
     log = (lambda *a, **k: None) if args.quiet else TerminalLog() if sys.stderr.isatty() else (
         lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True))
+    cluster = None
     try:
         cfg = config.load(args.config, args.overrides)
         out = Path(args.out) if args.out else Path("runs") / Path(args.parts).resolve().name
-        result = run.run(args.parts, out, cfg, log=log)
+        if args.ray:
+            from . import cluster as ray_cluster      # Ray is imported only with --ray
+            cluster = ray_cluster.Cluster(args.ray, quiet=args.quiet)
+        result = run.run(args.parts, out, cfg, log=log, cluster=cluster)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except WorkerLostError as e:
+        print(f"error: {e}; the stages already complete are kept and a rerun continues from them", file=sys.stderr)
+        return 7
     except VerificationError as e:
         print(f"verification failed: {e}", file=sys.stderr)
         return 4
@@ -101,5 +113,8 @@ def main(argv=None):
         print(f"error: cannot write {where}: {e.strerror or e}; the stages already complete "
               "are kept and a rerun continues from them", file=sys.stderr)
         return 5
+    finally:
+        if cluster is not None:
+            ray_cluster.shutdown()
     print(describe(result, out))
     return 0 if result["common"] else 3

@@ -144,7 +144,8 @@ class Descent:
         self.v_below = np.nextafter(lowest, 0.0) if lowest is not None else summary.v_hi
         w = self.parts[self.leader]
         rng = np.random.default_rng(q["seed"])
-        w.sample, w.valid_fraction = quality.sample_values(w.points, cfg, int(q["sample_size"]), rng)
+        w.sample, w.valid_fraction = quality.sample_values(
+            w.points, cfg, quality.sample_subsets(w.points, cfg, int(q["sample_size"]), rng))
         self.taken = np.empty(0, np.int64)
         self.levels = []
         self.added = 0

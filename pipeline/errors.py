@@ -11,3 +11,11 @@ class VerificationError(RuntimeError):
 
 class MemoryLimitError(RuntimeError):
     """A stage ran out of the memory it is allowed (names the stage, the limit and the key)."""
+
+
+class ClusterError(InputError):
+    """A Ray cluster that cannot be reached (``--ray``): names the address and the fix."""
+
+
+class WorkerLostError(RuntimeError):
+    """A Ray task (or a join range) whose worker died on every one of its tries."""

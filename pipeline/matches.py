@@ -199,9 +199,14 @@ def keep_common(cfg, parts):
     return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"]) * parts
 
 
-def _prepare(con, p, log, refs_are_members=False):
+ALL_BINS = (-2**31, 2**31 - 1)   # every first-side bin: the join in one piece
+
+
+def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS):
     """Steps 1-6 on ``member_features`` and ``ref_features`` (with ``refs_are_members``: a
-    view of table ``members``, made here); the found and searched tables start empty."""
+    view of table ``members``, made here); the found and searched tables start empty.
+    ``ref_bins`` (lo, hi): only the references whose first side's range starts in those
+    bins (a range of the split join, :func:`prepare_range`)."""
     t0 = time.perf_counter()
     register_functions(con)
     sql.script(con, "match/00_macros")
@@ -209,18 +214,70 @@ def _prepare(con, p, log, refs_are_members=False):
     if refs_are_members:
         con.execute("create or replace temp view ref_features as select * from members").fetchall()
     sql.materialise(con, "sub_cells", "match/02_sub_cells")
-    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"]})
+    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"],
+                                                            "from_lo": ref_bins[0], "from_hi": ref_bins[1]})
     n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
     sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
     n_reach = sql.materialise(con, "reach", "match/06_reach")
     log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
         f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
-    con.execute("create or replace temp table found "
-                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
+    reset_found(con)
     con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
 
 
-def join(con, features_glob, cfg, log=print):
+def reset_found(con):
+    """An empty table ``found`` (part, candidate, match_part, member_order): the best matches
+    the searches find."""
+    con.execute("create or replace temp table found "
+                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
+
+
+def prepare_range(con, features_glob, cfg, ref_bins, log=print):
+    """Steps 1-6 of one range of the split join (:mod:`pipeline.cluster`): the references
+    whose first side's range starts in bins ``ref_bins`` (lo, hi), against the members
+    whose first side lies in a bin they can reach (lo .. hi + span - 1: a range covers at
+    most ``span`` bins, step 5). A grasp's group and its best matches are those of the
+    whole join (a group is the grasps of one part that reach the same bins, so never split)."""
+    p = _params(cfg)
+    import duckdb
+
+    rel = sql.view_features(con, features_glob)
+    reach = duckdb.ColumnExpression("bin_0").between(duckdb.ConstantExpression(int(ref_bins[0])),
+                                                     duckdb.ConstantExpression(int(ref_bins[1]) + p["span"] - 1))
+    rel.filter(reach).create_view("range_features", replace=True)
+    con.execute("create or replace temp view member_features as "
+                "select *, candidate as member_rank from range_features").fetchall()
+    _prepare(con, p, log, refs_are_members=True, ref_bins=ref_bins)
+    return p
+
+
+class Searches:
+    """The join's searches where its tables are: one DuckDB connection (the whole join in
+    one process). :class:`pipeline.cluster.RangeSearches` has the same methods for a join
+    split over a Ray cluster's ranges.
+
+    ``parts`` is the number of parts in the family."""
+
+    def __init__(self, con, p, log, parts):
+        self.con, self.p, self.log, self.parts = con, p, log, parts
+
+    def bounds(self):
+        """Steps 7-8: table ``worst``; returns its row count."""
+        p = self.p
+        sql.materialise(self.con, "bounds", "match/07_bounds",
+                        {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
+        return sql.materialise(self.con, "worst", "match/08_worst", {"others": self.parts - 1})
+
+    def search(self, what):
+        """Search the grasps of table ``todo`` (see :func:`search`)."""
+        return search(self.con, self.p, self.log, what)
+
+    def matches(self):
+        """Step 17: table ``matches``."""
+        sql.materialise(self.con, "matches", "match/17_matches")
+
+
+def join(con, features_glob, cfg, log=print, cluster=None):
     """Run the join; leave table ``matches`` in ``con`` and return its statistics.
 
     Parameters
@@ -229,6 +286,9 @@ def join(con, features_glob, cfg, log=print):
     features_glob : str
         Parquet glob of the features table (all parts).
     cfg : dict
+    cluster : pipeline.cluster.Cluster, optional
+        Split the join over disjoint ranges of the references' first side bin, each a
+        DuckDB on a Ray worker over the same Parquet files (the same matches).
 
     Returns
     -------
@@ -240,18 +300,22 @@ def join(con, features_glob, cfg, log=print):
     mode = cfg["matches"]["mode"]
     t0 = time.perf_counter()
     sql.view_features(con, features_glob)
-    # one level: the candidate ids already run in descending q, and every grasp is a reference
-    con.execute("create or replace temp view member_features as "
-                "select *, candidate as member_rank from features").fetchall()
-    _prepare(con, p, log, refs_are_members=True)
+    if cluster is None:
+        # one level: the candidate ids already run in descending q, and every grasp is a reference
+        con.execute("create or replace temp view member_features as "
+                    "select *, candidate as member_rank from features").fetchall()
+        _prepare(con, p, log, refs_are_members=True)
+        searches = Searches(con, p, log, _parts(con))
+    else:
+        searches = cluster.range_searches(con, features_glob, cfg, p, log)
     stats = {"mode": mode, "searches": []}
     if mode == "full":
         con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
-        stats["searches"].append(search(con, p, log, "every grasp"))
+        stats["searches"].append(searches.search("every grasp"))
         stats["searched"] = "all"
     else:
-        stats.update(_cover_mode(con, p, log, keep_common(cfg, _parts(con))))
-    sql.materialise(con, "matches", "match/17_matches")
+        stats.update(_cover_mode(con, log, keep_common(cfg, searches.parts), searches))
+    searches.matches()
     stats["seconds"] = time.perf_counter() - t0
     return stats
 
@@ -271,45 +335,44 @@ def join_levels(con, cfg, part, refs, members, mode, log=print):
     sql.materialise(con, "member_features", "match/descent_members", {"lo": members[0], "hi": members[1]})
     sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
     _prepare(con, p, log)
+    searches = Searches(con, p, log, _parts(con))
     if mode == "cover":
-        stats = _cover_mode(con, p, log, keep_common(cfg, _parts(con)))
+        stats = _cover_mode(con, log, keep_common(cfg, searches.parts), searches)
     else:
         con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
-        stats = {"searches": [search(con, p, log, f"{part}, levels {refs[0]}-{refs[1]}, against levels "
-                                                  f"{members[0]}-{members[1]}")], "searched": "all"}
-    sql.materialise(con, "matches", "match/17_matches")
+        stats = {"searches": [searches.search(f"{part}, levels {refs[0]}-{refs[1]}, against levels "
+                                              f"{members[0]}-{members[1]}")], "searched": "all"}
+    searches.matches()
     return stats
 
 
-WORK_TABLES = ("member_features", "ref_features", "members", "sub_cells", "refs", "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes",
-               "pending", "lists", "open", "hits", "found", "searched")
+WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "sub_cells", "refs", "range_refs",
+               "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
+               "found", "searched")
 
 
 def drop_work_tables(con):
-    """Free the join's intermediate tables (``matches`` stays)."""
+    """Free the join's intermediate tables and views (``matches`` stays)."""
     con.execute("drop view if exists asked").fetchall()
-    for view in ("member_features", "ref_features"):
+    for name in WORK_TABLES:
         kind = con.execute("select table_type from information_schema.tables where table_name = $1",
-                           [view]).fetchall()
-        if kind and kind[0][0] == "VIEW":
-            con.execute(f'drop view "{view}"').fetchall()
-    for table in WORK_TABLES:
-        con.execute(f'drop table if exists "{table}"').fetchall()
+                           [name]).fetchall()
+        if kind:
+            con.execute(f'drop {"view" if kind[0][0] == "VIEW" else "table"} "{name}"').fetchall()
 
 
 def _parts(con):
     return con.execute("select count(distinct part) from members").fetchall()[0][0]
 
 
-def _cover_mode(con, p, log, keep=1):
+def _cover_mode(con, log, keep, searches):
     """Search grasps in descending upper bound of their worst-part q until no unsearched
     grasp can beat the ``keep``-th best common grasp found; with none common, search every
-    grasp."""
+    grasp. ``searches`` (:class:`Searches`) runs the steps; tables ``worst``, ``todo``,
+    ``searched``, ``found`` and ``refs`` are in ``con``."""
     t = time.perf_counter()
-    parts = _parts(con)
-    sql.materialise(con, "bounds", "match/07_bounds",
-                    {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
-    n_worst = sql.materialise(con, "worst", "match/08_worst", {"others": parts - 1})
+    parts = searches.parts
+    n_worst = searches.bounds()
     # the keep-th largest proven lower bound is a lower bound on the keep-th best
     rows = con.execute("select worst_q_min from worst where worst_q_min is not null "
                        "order by worst_q_min desc limit 1 offset $1", [keep - 1]).fetchall()
@@ -317,21 +380,21 @@ def _cover_mode(con, p, log, keep=1):
     log(f"matches: bounds: {n_worst:,} grasps reach every other part; the best common grasp "
         f"has a worst-part q of at least {best if best is not None else 'nothing known'} "
         f"({time.perf_counter() - t:.1f} s)")
-    searches, batch = [], 4096
+    search_stats, batch = [], 4096
     while True:
         threshold = best if best is not None else -math.inf
         if not sql.materialise(con, "todo", "match/09_contenders", {"threshold": threshold, "batch": batch}):
             break
-        searches.append(search(con, p, log, f"grasps whose worst-part q can reach {threshold:.6g}"))
+        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}"))
         found = _best_common(con, parts - 1, keep)
         if found is not None and (best is None or found > best):
             best = found
         batch *= 4
     common = _best_common(con, parts - 1)
     if common is not None:
-        return {"searches": searches, "searched": "contenders", "best_worst_q": common}
+        return {"searches": search_stats, "searched": "contenders", "best_worst_q": common}
     log("matches: no grasp serves every part; every grasp is searched for the minimum cover")
     con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
                 "anti join searched as s on s.part = r.part and s.candidate = r.candidate").fetchall()
-    searches.append(search(con, p, log, "every other grasp"))
-    return {"searches": searches, "searched": "all", "best_worst_q": None}
+    search_stats.append(searches.search("every other grasp"))
+    return {"searches": search_stats, "searched": "all", "best_worst_q": None}

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import kernels, progress, subsets
 from .errors import InputError
+from .spread import Serial
 
 BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
 TIE = 1e-10                # values within this fraction of Q_max are equal (float noise of
@@ -129,8 +130,18 @@ class Window(Bounds):
         return cls(**d)
 
 
-def sample_values(points, cfg, size, rng):
-    """Measures of the valid ones among ``size`` uniform random n-subsets, and their share.
+def sample_subsets(points, cfg, size, rng):
+    """``size`` uniform random n-subsets of ``points`` (rows of (size, n) int64), drawn from
+    ``rng``; None when there are fewer than n points (nothing is drawn)."""
+    n = clamps(cfg)
+    if len(points) < n:
+        return None
+    return rng.integers(0, len(points), size=(size, n))
+
+
+def sample_values(points, cfg, idx):
+    """Measures of the valid ones among the n-subsets ``idx`` (:func:`sample_subsets`),
+    and their share.
 
     Returns
     -------
@@ -138,11 +149,9 @@ def sample_values(points, cfg, size, rng):
     valid_fraction : float
     """
     spacing, height, measure = _params(cfg)
-    n = clamps(cfg)
-    if len(points) < n:
+    if idx is None:
         return np.empty(0), 0.0
-    idx = rng.integers(0, len(points), size=(size, n))
-    sample = kernels.sample_pass if n == 3 else subsets.sample_pass
+    sample = kernels.sample_pass if clamps(cfg) == 3 else subsets.sample_pass
     v = sample(points, idx, spacing, height, measure)
     ok = v >= 0.0
     return v[ok], float(ok.mean())
@@ -177,21 +186,30 @@ def prepare(bands):
     return windows
 
 
-def part_maxima(windows, cfg, rng):
-    """Exact largest measure of every part (branch and bound seeded by a sample)."""
-    spacing, height, measure = _params(cfg)
+def part_maximum(w, idx, cfg):
+    """Exact largest measure of part ``w`` (branch and bound seeded by the sample of the
+    n-subsets ``idx``); returns ``w``."""
+    spacing, height, _ = _params(cfg)
     n = clamps(cfg)
-    for w in windows:
-        w.sample, w.valid_fraction = sample_values(w.points, cfg, int(cfg["quality"]["sample_size"]), rng)
-        seed = float(w.sample.max()) if len(w.sample) else -1.0
-        w.v_max = float(_max_pass(w.points, cfg, seed)) if len(w.points) >= n else -1.0
-        if w.v_max <= 0:
-            raise InputError(
-                f"part {w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
-                f"(every {n} of them have two closer than candidates.min_clamp_spacing = {spacing} mm, "
-                f"or no three far enough from a line for candidates.min_height_ratio = {height}); "
-                "lower those, or candidates.clamps"
-            )
+    w.sample, w.valid_fraction = sample_values(w.points, cfg, idx)
+    seed = float(w.sample.max()) if len(w.sample) else -1.0
+    w.v_max = float(_max_pass(w.points, cfg, seed)) if len(w.points) >= n else -1.0
+    if w.v_max <= 0:
+        raise InputError(
+            f"part {w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
+            f"(every {n} of them have two closer than candidates.min_clamp_spacing = {spacing} mm, "
+            f"or no three far enough from a line for candidates.min_height_ratio = {height}); "
+            "lower those, or candidates.clamps"
+        )
+    return w
+
+
+def part_maxima(windows, cfg, rng, spread):
+    """Every part's :func:`part_maximum` (``spread``: where, :mod:`pipeline.spread`); the
+    samples are drawn here from ``rng``, part after part, wherever the passes run."""
+    size = int(cfg["quality"]["sample_size"])
+    idx = [sample_subsets(w.points, cfg, size, rng) for w in windows]
+    return spread.map(part_maximum, [(w, i, cfg) for w, i in zip(windows, idx)], "quality: part maxima")
 
 
 def count_window(w, cfg, v_hi, progress=None):
@@ -279,36 +297,44 @@ class Progress:
         progress.report(self.log, self.what, done, total, "rows", plain=self.plain)
 
 
-def window(bands, cfg, rng, log=print):
+def count_and_fill(w, cfg, v_hi, log, what="counting"):
+    """:func:`count_window` and :func:`fill` of part ``w`` up to ``v_hi``; returns ``w``."""
+    if what == "counting":
+        log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
+    count_window(w, cfg, v_hi, Progress(log, f"quality: part {w.name}: {what}"))
+    fill(w, cfg, v_hi)
+    w.v_hi_used = v_hi
+    return w
+
+
+def window(bands, cfg, rng, log=print, spread=None):
     """Run the passes; return the parts' :class:`PartQuality` and the :class:`Window`.
 
     A part with no grasp in the family window (a part far smaller or coarser than the
     rest: no triple of its band reaches the family's V range) gets its own window, its
     own top ``beta`` grasps below its own maximum, recorded in ``Window.own``; such
     grasps can only serve that part, but the part is not left without any.
+
+    ``spread`` (:mod:`pipeline.spread`): where each part's passes run (default: here,
+    one part after another).
     """
+    spread = spread or Serial(log)
     windows = prepare(bands)
     check_memory(windows, cfg)
-    part_maxima(windows, cfg, rng)
+    windows = part_maxima(windows, cfg, rng, spread)
     v_max = max(w.v_max for w in windows)
     v_top = min(w.v_max for w in windows)
     v_hi = v_top * (1 + TIE)      # a part maximum a hair below another's is the same grasp
-    for w in windows:
-        log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
-        count_window(w, cfg, v_hi, Progress(log, f"quality: part {w.name}: counting"))
-        fill(w, cfg, v_hi)
-        w.v_hi_used = v_hi
+    windows = spread.map(count_and_fill, [(w, cfg, v_hi, spread.log) for w in windows], "quality: parts counted")
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
     summary = Window(v_top=v_top, key_min=key_min, q_min=v_min / v_max, q_max=v_top / v_max,
                      v_max=v_max, v_hi=v_hi, v_min=v_min)
-    for w in windows:
-        if in_window(w.values, summary).any():
-            continue
-        own_hi = w.v_max * (1 + TIE)
-        count_window(w, cfg, own_hi, Progress(log, f"quality: part {w.name}: counting its own window"))
-        fill(w, cfg, own_hi)
-        w.v_hi_used = own_hi
+    starved = [i for i, w in enumerate(windows) if not in_window(w.values, summary).any()]
+    own = spread.map(count_and_fill, [(windows[i], cfg, windows[i].v_max * (1 + TIE), spread.log,
+                                       "counting its own window") for i in starved], "quality: own windows")
+    for i, w in zip(starved, own):
+        windows[i] = w
         summary.own[w.name] = Bounds(v_top=w.v_max, key_min=w.key_min_part,
                                      q_min=w.v_min_part / v_max, q_max=w.v_max / v_max)
         if w.beta_exceeded:

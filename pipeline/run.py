@@ -37,7 +37,6 @@ import os
 import resource
 import shutil
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -50,6 +49,7 @@ import pyarrow.parquet as pq
 from . import (boundary, candidates, config, cover, descent, design, export, figures, matches, parts, physics,
                progress, quality, rank, report, sql, store)
 from .errors import InputError, MemoryLimitError
+from .spread import Serial
 
 
 def _key(*items):
@@ -85,7 +85,13 @@ class Context:
     warnings: list = field(default_factory=list)
     t_all: float = field(default_factory=time.perf_counter)
     before_writing: Callable = None   # set per stage: forget its record (and later ones)
+    cluster: object = None        # pipeline.cluster.Cluster (--ray), bound to this run, or None
     _con: object = None
+
+    @property
+    def spread(self):
+        """Where per-part work runs (:mod:`pipeline.spread`): the cluster, or here."""
+        return self.cluster or Serial(self.log)
 
     @property
     def names(self):
@@ -157,7 +163,7 @@ def _outputs_exist(stage, ctx):
 # --- the stages ------------------------------------------------------------------------
 
 def _load_parts(ctx):
-    ctx.loaded = [parts.load(f, ctx.cfg, cache=ctx.out / "meshes") for f in ctx.files]
+    ctx.loaded = ctx.spread.map(parts.load, [(f, ctx.cfg, ctx.out / "meshes") for f in ctx.files], "parts: loaded")
     ctx.log(f"parts: {len(ctx.loaded)} parts from {ctx.parts_dir}")
     for p in ctx.loaded:
         if p.sheet != "open surface":
@@ -200,16 +206,16 @@ def _log_bands(ctx):
 
 def _boundary(ctx):
     _zone_warnings(ctx)
-    zones = ctx.cfg["boundary"]["forbidden"]
-    ctx.bands = {}
-    for p in ctx.loaded:
-        mine = [z for z in zones if z["part"] in ("*", p.name)]
-        ctx.bands[p.name] = boundary.band(p, ctx.cfg["boundary"]["layers"], mine, log=ctx.log)
+    zones, spread = ctx.cfg["boundary"]["forbidden"], ctx.spread
+    bands = spread.map(boundary.band, [(p, ctx.cfg["boundary"]["layers"],
+                                        [z for z in zones if z["part"] in ("*", p.name)], spread.log)
+                                       for p in ctx.loaded], "boundary: bands")
+    ctx.bands = {p.name: b for p, b in zip(ctx.loaded, bands)}
     _log_bands(ctx)
     ctx.before_writing()
     store.write_partitioned({n: pa.table(b) for n, b in ctx.bands.items()}, ctx.out / "boundary")
-    for p in ctx.loaded:
-        figures.boundary_band(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
+    spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
+                                       for p in ctx.loaded], "boundary: figures")
     return {}
 
 
@@ -225,7 +231,7 @@ def _boundary_back(ctx, record):
 def _quality(ctx):
     cfg = ctx.cfg
     ctx.windows, ctx.summary = quality.window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
-                                              log=ctx.log)
+                                              log=ctx.log, spread=ctx.spread)
     ctx.before_writing()
     store.write_table(quality.histogram_table(ctx.windows, cfg, ctx.summary.v_max),
                       ctx.out / "quality" / "histogram.parquet")
@@ -250,20 +256,15 @@ def _candidates(ctx):
     if ctx.windows is None:   # quality was read back: its grasps are enumerated again
         ctx.log("candidates: the window is complete in the run folder; enumerating its grasps again")
         ctx.windows, _ = quality.window(ctx.bands, ctx.cfg, np.random.default_rng(ctx.cfg["quality"]["seed"]),
-                                        log=lambda m: None)
+                                        log=lambda m: None, spread=ctx.cluster)
     ctx.before_writing()
-    # each part's two tables are written side by side (pyarrow releases the GIL), then
-    # freed before the next part is built: one part's feature views in memory at a time
+    # each part's two tables are put as it is built, then freed before the next part is
+    # built (one part's feature views in memory at a time, per process)
+    spread = ctx.spread
     with store.partitioned(ctx.out / "candidates", "lz4") as put_cand, \
-            store.partitioned(ctx.out / "features", "lz4") as put_view, ThreadPoolExecutor(2) as pool:
-        for w in ctx.windows:
-            cand, view = candidates.build(w, ctx.bands[w.name], ctx.summary, ctx.cfg)
-            w.subsets = w.values = w.hist = None
-            for job in [pool.submit(put_cand, w.name, cand), pool.submit(put_view, w.name, view)]:
-                job.result()
-            ctx.log(f"candidates: part {w.name}: {cand.num_rows:,} in the window")
-            progress.report(ctx.log, "candidates: parts", ctx.windows.index(w) + 1, len(ctx.windows), "parts")
-            del cand, view
+            store.partitioned(ctx.out / "features", "lz4") as put_view:
+        spread.map(candidates.write_part, [(w, ctx.bands[w.name], ctx.summary, ctx.cfg, put_cand, put_view, spread.log)
+                                           for w in ctx.windows], "candidates: parts")
     ctx.windows = None
     return {}
 
@@ -276,7 +277,7 @@ def _matches(ctx):
     ctx.before_writing()
     descent.clear(ctx.out)          # a killed descent's levels are not the window's candidates
     con = ctx.con()
-    ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log)
+    ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log, cluster=ctx.cluster)
     matches.drop_work_tables(con)
     ctx.descent = {"enabled": ctx.cfg["quality"]["descent"], "ran": False}
     n = quality.clamps(ctx.cfg)
@@ -427,10 +428,12 @@ STAGES = (
 )
 
 
-def run(parts_dir, out, cfg, log=print):
+def run(parts_dir, out, cfg, log=print, cluster=None):
     """Run every stage; return the run summary (also written to ``out/run.json``).
 
     The run folder is locked for the whole run: a second run on it refuses to start.
+    With ``cluster`` (:class:`pipeline.cluster.Cluster`) the per-part work and the join
+    run on a Ray cluster (the same outputs); ``out`` must be on a path its nodes see.
 
     Raises
     ------
@@ -457,7 +460,7 @@ def run(parts_dir, out, cfg, log=print):
         lock.write(str(os.getpid()))
         lock.flush()
         try:
-            return _run(parts_dir, files, out, cfg, log)
+            return _run(parts_dir, files, out, cfg, log, cluster)
         except duckdb.OutOfMemoryException as e:
             shutil.rmtree(out / ".spill", ignore_errors=True)
             raise MemoryLimitError(
@@ -467,10 +470,11 @@ def run(parts_dir, out, cfg, log=print):
                 "and a rerun continues from them") from None
 
 
-def _run(parts_dir, files, out, cfg, log):
+def _run(parts_dir, files, out, cfg, log, cluster=None):
     """Run or read back every stage of :data:`STAGES` in order; return the run summary."""
     manifest = store.Manifest(out)
     ctx = Context(Path(parts_dir), files, out, cfg, log)
+    ctx.cluster = cluster.for_run(log, out / ".spill") if cluster is not None else None
     ctx.shas = [parts.file_sha256(f) for f in files]
     for i, sha in enumerate(ctx.shas):
         if sha in ctx.shas[:i]:

@@ -94,9 +94,25 @@ def write_text(text, path):
     return write_bytes(text.encode(), path)
 
 
+class Partitions:
+    """``put(name, table)``: one part's Parquet file ``folder/part=<name>/data.parquet`` of a
+    stage folder being written (:func:`partitioned`). A plain object (the staging folder and
+    the codec), so a Ray task on another node can put its own part (the folder is on a
+    path every node sees)."""
+
+    def __init__(self, staging, compression):
+        self.staging, self.compression = Path(staging), compression
+
+    def __call__(self, name, table):
+        sub = self.staging / part_dir(name)
+        sub.mkdir(exist_ok=True)      # a retried task puts its part again
+        with atomic(sub / "data.parquet") as tmp:
+            _write(table, tmp, self.compression)
+
+
 @contextlib.contextmanager
 def partitioned(folder, compression="zstd"):
-    """Yield ``put(name, table)``, which writes one part's Parquet file
+    """Yield ``put(name, table)`` (:class:`Partitions`), which writes one part's Parquet file
     ``folder/part=<name>/data.parquet`` into a temporary folder; on success the folder
     replaces ``folder`` as a whole (no stale part survives), else it is removed. A stage
     puts each part as soon as it is built, so only one part's table is held at a time.
@@ -106,14 +122,12 @@ def partitioned(folder, compression="zstd"):
     """
     folder = Path(folder)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix="." + folder.name + "."))
-
-    def put(name, table):
-        sub = tmp / part_dir(name)
-        sub.mkdir()
-        _write(table, sub / "data.parquet", compression)
+    os.chmod(tmp, 0o777 & ~_UMASK)
 
     try:
-        yield put
+        yield Partitions(tmp, compression)
+        for stray in tmp.glob("*/.*.tmp"):      # a killed (and retried) task's unfinished file
+            stray.unlink()
         if folder.exists():
             old = folder.with_name("." + folder.name + ".old")
             shutil.rmtree(old, ignore_errors=True)

@@ -9,6 +9,11 @@ sys.path.insert(0, str(ROOT))
 SHARED = ROOT.parent / "shared"
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "ray: runs on a real local Ray cluster (tests/test_ray.py); CI sets "
+                                       "SMCOG_REQUIRE_RAY so that a cluster that cannot start fails, not skips")
+
+
 @pytest.fixture(scope="session")
 def shared():
     """../shared, or a skip (a failure when SMCOG_REQUIRE_SHARED is set, as in CI)."""

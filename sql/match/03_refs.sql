@@ -1,8 +1,9 @@
 -- matches, step 3, refs: every reference grasp (view 0 of a candidate) with the bins its
 -- match range reaches per side (from_k..to_k) and its group: the references of one part
 -- that reach the same bins share one group_id, so the work per sub-cell is done once per
--- group, not once per grasp.
--- input view: ref_features (the candidates searched); parameters: $tol, $u
+-- group, not once per grasp. Only the references whose first side's range starts in bins
+-- $from_lo..$from_hi (every one, unless the join is split into ranges, pipeline.cluster).
+-- input view: ref_features (the candidates searched); parameters: $tol, $u, $from_lo, $from_hi
 with reaching as (
     select
         part, candidate, q,
@@ -13,7 +14,7 @@ with reaching as (
         bin_from(side_1, $tol, $u) as from_1, bin_to(side_1, $tol, $u) as to_1,
         bin_from(side_2, $tol, $u) as from_2, bin_to(side_2, $tol, $u) as to_2
     from ref_features
-    where view = 0
+    where view = 0 and bin_from(side_0, $tol, $u) between $from_lo and $from_hi
 )
 select
     *,

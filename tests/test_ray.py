@@ -1,0 +1,224 @@
+"""Ray (``--ray``): a real cluster on 127.0.0.1, a head and a second worker node started
+with ``ray start``, one CPU each. The nightly and one family on it equal the local runs;
+a SIGKILLed worker is retried to the same output, one killed on every try fails its
+family only; a wrong address is a clear error (exit 2) with nothing written. The test
+stops only the cluster it started."""
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import examples
+
+ROOT = Path(__file__).resolve().parent.parent
+RAY = Path(sys.executable).parent / "ray"
+CONFIG = ["--config", str(ROOT / "configs" / "default.toml"), "--set", "quality.beta=20000"]
+pytestmark = pytest.mark.ray
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pids_of(temp_dir):
+    """The processes of the cluster under ``temp_dir``: those naming it, and their children."""
+    procs = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            procs[int(d.name)] = (ppid, cmd)
+    mine = {pid for pid, (_, cmd) in procs.items() if temp_dir in cmd}
+    grew = True
+    while grew:
+        kids = {pid for pid, (ppid, _) in procs.items() if ppid in mine} - mine
+        mine |= kids
+        grew = bool(kids)
+    return mine
+
+
+def _stop(temp_dir):
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in _pids_of(temp_dir):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.time() + 10
+        while _pids_of(temp_dir) and time.time() < deadline:
+            time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """The address of a fresh two-node cluster (head + worker) on 127.0.0.1."""
+    temp_dir = tempfile.mkdtemp(prefix="smcog-ray-", dir="/tmp")   # short: Ray's socket paths
+    port = _free_port()
+    common = ["--num-cpus", "1", "--object-store-memory", str(150 * 2**20), "--disable-usage-stats"]
+    head = [str(RAY), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+            "--temp-dir", temp_dir, "--include-dashboard", "false", *common]
+    worker = [str(RAY), "start", "--address", f"127.0.0.1:{port}", *common]
+    try:
+        for cmd in (head, worker):
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+            if proc.returncode:
+                raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
+    except (RuntimeError, subprocess.TimeoutExpired, OSError) as e:
+        _stop(temp_dir)
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        if os.environ.get("SMCOG_REQUIRE_RAY"):
+            pytest.fail(f"cannot start a local Ray cluster: {e}")
+        pytest.skip(f"cannot start a local Ray cluster: {e}")
+    yield {"address": f"127.0.0.1:{port}", "temp_dir": temp_dir}
+    _stop(temp_dir)
+    shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def _run(*args, ray=None):
+    cmd = [sys.executable, "-m", "pipeline", "run", *map(str, args), *CONFIG] + (["--ray", ray] if ray else [])
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _nightly(*args, ray=None):
+    cmd = [sys.executable, str(ROOT / "jobs" / "nightly.py"), *map(str, args), *CONFIG] + (["--ray", ray] if ray else [])
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _rows(path):
+    """A Parquet table's rows, sorted, NaN made comparable, timings left out."""
+    t = pq.read_table(path)
+    keep = [c for c in t.column_names if not c.endswith("seconds")]
+    rows = [tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in r.values())
+            for r in t.select(keep).to_pylist()]
+    return sorted(rows, key=repr)
+
+
+def _design(out):
+    doc = json.loads((out / "design.json").read_text())
+    return [(sorted(g["parts"]), g["quality"], {n: p["faces"] for n, p in g["placements"].items()}, g["contacts"])
+            for g in doc["grasps"]]
+
+
+def _same_run(a, b):
+    """Two run folders hold the same results: every Parquet table row for row (timings
+    aside), each part's candidates and feature views, and the design."""
+    for rel in ("parts.parquet", "quality/window.parquet", "quality/histogram.parquet", "matches.parquet",
+                "descent.parquet", "cover.parquet", "design.parquet", "deflection.parquet"):
+        assert _rows(a / rel) == _rows(b / rel), rel
+    for stage in ("boundary", "candidates", "features"):
+        files = sorted(p.relative_to(a) for p in (a / stage).glob("*/*.parquet"))
+        assert files and files == sorted(p.relative_to(b) for p in (b / stage).glob("*/*.parquet"))
+        for f in files:
+            assert pq.read_table(a / f).equals(pq.read_table(b / f)), f
+    assert _design(a) == _design(b)
+
+
+def _kill_when(title, ready=lambda: True, times=1, timeout=120):
+    """SIGKILL the worker whose process title starts with ``title`` once ``ready()``,
+    ``times`` times (a new process each time); the pids killed."""
+    killed, deadline = [], time.time() + timeout
+    while len(killed) < times and time.time() < deadline:
+        if ready():
+            for d in Path("/proc").iterdir():
+                try:
+                    cmd = (d / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+                except OSError:
+                    continue
+                if d.name.isdigit() and cmd.startswith(title) and int(d.name) not in killed:
+                    os.kill(int(d.name), signal.SIGKILL)
+                    killed.append(int(d.name))
+                    break
+        time.sleep(0.05)
+    return killed
+
+
+def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_path):
+    out = tmp_path / "ray"
+    proc = _run(example_family, "--out", out, ray=cluster["address"])
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    assert "2 ranges of their first side bin" in stderr     # the join was split over both nodes' CPUs
+    _same_run(plates_run, out)
+
+
+def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_family, tmp_path):
+    full = ["--set", "matches.mode=full"]
+    local = _run(example_family, "--out", tmp_path / "local", *full)
+    assert local.wait(timeout=300) == 0
+    proc = _run(example_family, "--out", tmp_path / "ray", *full, ray=cluster["address"])
+    killed = _kill_when("ray::JoinRange.search")         # a range's actor, in the middle of its search
+    stdout, stderr = proc.communicate(timeout=300)
+    assert killed, "no join range was seen running: the kill did not happen"
+    assert proc.returncode == 0, stderr
+    _same_run(tmp_path / "local", tmp_path / "ray")
+    assert pq.read_table(tmp_path / "ray" / "matches.parquet").num_rows > 10_000
+
+
+def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp_path):
+    root = tmp_path / "families"
+    examples.write_family(root / "plates", ["plate_hole", "plate_diagonal"])
+    examples.write_family(root / "three")
+    broken = root / "broken"
+    examples.write_family(broken, ["plate_hole"])
+    (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
+    local = _nightly(root, "--out", tmp_path / "local", "--quiet")
+    assert local.wait(timeout=300) == 1
+    proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", ray=cluster["address"])
+    # the family's worker dies after the family's window is written: the retry resumes
+    manifest = tmp_path / "ray" / "three" / "manifest.json"
+    killed = _kill_when("ray::smcog family three", ready=lambda: manifest.exists() and '"quality"' in manifest.read_text())
+    stdout, stderr = proc.communicate(timeout=300)
+    assert killed and proc.returncode == 1, stderr
+    assert "nightly: 3 families, 1 failed: broken" in stdout
+    ray_rows, local_rows = (_rows(tmp_path / o / "nightly.parquet") for o in ("ray", "local"))
+    assert [r[:-1] for r in ray_rows] == [r[:-1] for r in local_rows]   # all but the run folder
+    for family in ("plates", "three"):
+        assert _design(tmp_path / "ray" / family) == _design(tmp_path / "local" / family)
+    _same_run(tmp_path / "local" / "three", tmp_path / "ray" / "three")
+
+
+def test_family_whose_worker_dies_on_every_try_is_reported_failed(cluster, tmp_path):
+    root = tmp_path / "families"
+    examples.write_family(root / "doomed", ["plate_hole", "plate_diagonal"])
+    examples.write_family(root / "plates", ["plate_hole", "plate_frame"])
+    proc = _nightly(root, "--out", tmp_path / "out", "--quiet", ray=cluster["address"])
+    killed = _kill_when("ray::smcog family doomed", times=3)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert len(killed) == 3 and proc.returncode == 1, stderr
+    rows = {r["family"]: r for r in pq.read_table(tmp_path / "out" / "nightly.parquet").to_pylist()}
+    assert rows["doomed"]["status"] == "failed" and "died on each of its 3 tries" in rows["doomed"]["error"]
+    assert rows["plates"]["status"] == "designed"
+
+
+def test_unreachable_cluster_is_a_clear_error_and_writes_nothing(example_family, tmp_path):
+    address = f"127.0.0.1:{_free_port()}"
+    proc = _run(example_family, "--out", tmp_path / "out", ray=address)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and f"--ray {address}: cannot reach a Ray cluster" in stderr
+    assert not (tmp_path / "out").exists()
+    proc = _nightly(tmp_path, "--out", tmp_path / "nightly", ray=address)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 2 and not (tmp_path / "nightly").exists()
+
+
+def test_without_ray_ray_is_not_imported(example_family, tmp_path):
+    code = ("import sys; from pipeline.cli import main; "
+            f"rc = main(['run', {str(example_family)!r}, '--out', {str(tmp_path / 'out')!r}, '--quiet', "
+            "'--set', 'quality.beta=5000']); print(rc, 'ray' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.stdout.split()[-2:] == ["0", "False"], proc.stderr
