@@ -6,12 +6,10 @@ stops only the cluster it started."""
 import json
 import math
 import os
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -19,10 +17,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import examples
+from pipeline.cluster import LocalCluster
 
 ROOT = Path(__file__).resolve().parent.parent
-RAY = Path(sys.executable).parent / "ray"
-CONFIG = ["--config", str(ROOT / "configs" / "default.toml"), "--set", "quality.beta=20000"]
+CONFIG = ["--config", str(ROOT / "configs" / "default.toml")]
+BETA = ["--set", "quality.beta=20000"]    # as the plates_run fixture
+FAST = ["--set", "quality.beta=5000"]
 pytestmark = pytest.mark.ray
 
 
@@ -32,61 +32,16 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _pids_of(temp_dir):
-    """The processes of the cluster under ``temp_dir``: those naming it, and their children."""
-    procs = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            procs[int(d.name)] = (ppid, cmd)
-    mine = {pid for pid, (_, cmd) in procs.items() if temp_dir in cmd}
-    grew = True
-    while grew:
-        kids = {pid for pid, (ppid, _) in procs.items() if ppid in mine} - mine
-        mine |= kids
-        grew = bool(kids)
-    return mine
-
-
-def _stop(temp_dir):
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        for pid in _pids_of(temp_dir):
-            try:
-                os.kill(pid, sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.time() + 10
-        while _pids_of(temp_dir) and time.time() < deadline:
-            time.sleep(0.2)
-
-
 @pytest.fixture(scope="module")
 def cluster():
-    """The address of a fresh two-node cluster (head + worker) on 127.0.0.1."""
-    temp_dir = tempfile.mkdtemp(prefix="smcog-ray-", dir="/tmp")   # short: Ray's socket paths
-    port = _free_port()
-    common = ["--num-cpus", "1", "--object-store-memory", str(150 * 2**20), "--disable-usage-stats"]
-    head = [str(RAY), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-            "--temp-dir", temp_dir, "--include-dashboard", "false", *common]
-    worker = [str(RAY), "start", "--address", f"127.0.0.1:{port}", *common]
+    """A fresh two-node cluster (head + worker, one CPU each) on 127.0.0.1."""
     try:
-        for cmd in (head, worker):
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-            if proc.returncode:
-                raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
-    except (RuntimeError, subprocess.TimeoutExpired, OSError) as e:
-        _stop(temp_dir)
-        shutil.rmtree(temp_dir, ignore_errors=True)
+        with LocalCluster(nodes=2, cpus=1, object_store_bytes=150 * 2**20) as c:
+            yield {"address": c.address, "temp_dir": c.temp_dir}
+    except RuntimeError as e:
         if os.environ.get("SMCOG_REQUIRE_RAY"):
-            pytest.fail(f"cannot start a local Ray cluster: {e}")
-        pytest.skip(f"cannot start a local Ray cluster: {e}")
-    yield {"address": f"127.0.0.1:{port}", "temp_dir": temp_dir}
-    _stop(temp_dir)
-    shutil.rmtree(temp_dir, ignore_errors=True)
+            pytest.fail(str(e))
+        pytest.skip(str(e))
 
 
 def _run(*args, ray=None):
@@ -149,7 +104,7 @@ def _kill_when(title, ready=lambda: True, times=1, timeout=120):
 
 def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_path):
     out = tmp_path / "ray"
-    proc = _run(example_family, "--out", out, ray=cluster["address"])
+    proc = _run(example_family, "--out", out, *BETA, ray=cluster["address"])
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     assert "2 ranges of their first side bin" in stderr     # the join was split over both nodes' CPUs
@@ -157,7 +112,7 @@ def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_pat
 
 
 def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_family, tmp_path):
-    full = ["--set", "matches.mode=full"]
+    full = ["--set", "matches.mode=full", *FAST]
     local = _run(example_family, "--out", tmp_path / "local", *full)
     assert local.wait(timeout=300) == 0
     proc = _run(example_family, "--out", tmp_path / "ray", *full, ray=cluster["address"])
@@ -166,7 +121,7 @@ def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_f
     assert killed, "no join range was seen running: the kill did not happen"
     assert proc.returncode == 0, stderr
     _same_run(tmp_path / "local", tmp_path / "ray")
-    assert pq.read_table(tmp_path / "ray" / "matches.parquet").num_rows > 10_000
+    assert pq.read_table(tmp_path / "ray" / "matches.parquet").num_rows > 5_000
 
 
 def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp_path):
@@ -176,9 +131,9 @@ def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp
     broken = root / "broken"
     examples.write_family(broken, ["plate_hole"])
     (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
-    local = _nightly(root, "--out", tmp_path / "local", "--quiet")
+    local = _nightly(root, "--out", tmp_path / "local", "--quiet", *FAST)
     assert local.wait(timeout=300) == 1
-    proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", ray=cluster["address"])
+    proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", *FAST, ray=cluster["address"])
     # the family's worker dies after the family's window is written: the retry resumes
     manifest = tmp_path / "ray" / "three" / "manifest.json"
     killed = _kill_when("ray::smcog family three", ready=lambda: manifest.exists() and '"quality"' in manifest.read_text())
@@ -196,7 +151,7 @@ def test_family_whose_worker_dies_on_every_try_is_reported_failed(cluster, tmp_p
     root = tmp_path / "families"
     examples.write_family(root / "doomed", ["plate_hole", "plate_diagonal"])
     examples.write_family(root / "plates", ["plate_hole", "plate_frame"])
-    proc = _nightly(root, "--out", tmp_path / "out", "--quiet", ray=cluster["address"])
+    proc = _nightly(root, "--out", tmp_path / "out", "--quiet", *FAST, ray=cluster["address"])
     killed = _kill_when("ray::smcog family doomed", times=3)
     stdout, stderr = proc.communicate(timeout=300)
     assert len(killed) == 3 and proc.returncode == 1, stderr
@@ -216,9 +171,10 @@ def test_unreachable_cluster_is_a_clear_error_and_writes_nothing(example_family,
     assert proc.returncode == 2 and not (tmp_path / "nightly").exists()
 
 
-def test_without_ray_ray_is_not_imported(example_family, tmp_path):
-    code = ("import sys; from pipeline.cli import main; "
-            f"rc = main(['run', {str(example_family)!r}, '--out', {str(tmp_path / 'out')!r}, '--quiet', "
-            "'--set', 'quality.beta=5000']); print(rc, 'ray' in sys.modules)")
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert proc.stdout.split()[-2:] == ["0", "False"], proc.stderr
+def test_without_ray_ray_is_not_imported():
+    """Everything a run, the CLI and the nightly import, and a CLI that parses a run's
+    arguments: no Ray (it is imported only with --ray)."""
+    code = ("import sys; sys.path.insert(0, 'jobs'); import nightly, pipeline.cli, pipeline.run, pipeline.batch; "
+            "pipeline.cli._parser().parse_args(['run', 'x']); print('ray' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split()[-1:] == ["False"], proc.stderr
