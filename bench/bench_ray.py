@@ -5,7 +5,8 @@
 
 The bench starts its own cluster (``ray start --head`` on 127.0.0.1 with every CPU of
 this machine, in its own temp folder) and stops only it. Every run is a fresh process
-into a fresh folder; local and Ray runs alternate. ``doors4`` also fits the README's
+into a fresh folder; local and Ray runs alternate, after an untimed warm-up run (the
+first run of a checkout compiles numba's cache). ``doors4`` also fits the README's
 speed-up model to the local run's stage seconds (:func:`model`). Results go to
 ``bench/out/ray.json`` (merged with what is there).
 """
@@ -44,22 +45,25 @@ def run_family(parts, config, out, ray=None):
     return {"rc": rc, "wall": wall, "seconds": r["seconds"], "parts": len(r["parts"]), "grasps": r["grasps"]}
 
 
-def model(seconds, parts, nodes):
-    """Expected wall seconds of one family on ``nodes`` nodes (one CPU each, the local
-    run's ``seconds`` per stage): the per-part stages split over min(nodes, parts) (one
-    part's enumeration never splits), the join over ``nodes`` ranges, the rest serial.
+def model(seconds, parts, nodes, overhead=0.0):
+    """Expected wall seconds of one family on ``nodes`` nodes (the local run's ``seconds``
+    per stage, on one machine like this one): the per-part stages split over
+    min(nodes, parts) (one part's enumeration never splits), the join over ``nodes``
+    ranges, the cover, design and report serial on the driver, plus Ray's ``overhead``
+    (measured: the Ray run's total less the local run's, on this machine).
 
-    ``T(N) = S + P / min(N, parts) + J / N``
+    ``T(N) = S + P / min(N, parts) + J / N + O``
     """
     p = sum(seconds[s] for s in PER_PART)
     j = seconds["matches"]
     s = sum(seconds[x] for x in SERIAL)
-    return s + p / min(nodes, parts) + j / nodes
+    return s + p / min(nodes, parts) + j / nodes + overhead
 
 
 def doors4(args, results):
     runs = {"local": [], "ray": []}
     with LocalCluster(nodes=1) as c, tempfile.TemporaryDirectory() as tmp:
+        run_family(FAMILIES["doors4"], "configs/paper.toml", Path(tmp) / "warm-up")   # numba's cache
         for i in range(args.repeat):
             for how in ("local", "ray"):
                 out = Path(tmp) / f"{how}-{i}"
@@ -71,8 +75,10 @@ def doors4(args, results):
                  "rc": [r["rc"] for r in rs]} for how, rs in runs.items()}
     med["ratio_ray_to_local"] = med["ray"]["wall"] / med["local"]["wall"]
     parts = runs["local"][0]["parts"]
-    med["model_seconds"] = {n: model(med["local"]["seconds"], parts, n) for n in (1, 2, 4, 8, 16)}
-    med["model_speedup"] = {n: med["model_seconds"][1] / t for n, t in med["model_seconds"].items()}
+    med["overhead_seconds"] = med["ray"]["seconds"]["total"] - med["local"]["seconds"]["total"]
+    med["model_seconds"] = {n: model(med["local"]["seconds"], parts, n, med["overhead_seconds"])
+                            for n in (1, 2, 4, 8, 16)}
+    med["model_speedup_vs_local"] = {n: med["local"]["seconds"]["total"] / t for n, t in med["model_seconds"].items()}
     med["repeats"] = args.repeat
     results["doors4 paper"] = med
     print(json.dumps(med, indent=1))

@@ -15,8 +15,9 @@ went below the window, seconds, error)
 and exits 1 if any family failed, else 0; 2 for bad arguments or a Ray cluster that
 cannot be reached (nothing is written).
 
-With --ray ADDRESS (HOST:PORT of a Ray head, or auto) every family is a Ray task, as many
-at once as the cluster has CPUs; OUT must be on a path every node sees (pipeline.batch).
+With --ray ADDRESS (HOST:PORT of a Ray head, or auto) every family is a Ray task that
+takes a whole node, as many at once as the cluster has nodes; OUT must be on a path
+every node sees (pipeline.batch).
 """
 import argparse
 import sys

@@ -6,7 +6,9 @@ parts -> boundary -> quality -> candidates -> features -> matches -> cover (rank
 design (physics, export) -> report (viewer)
 
 Every stage writes Parquet under the run folder (see :mod:`pipeline.store`);
-:func:`open_run` reads a run folder's tables back as polars LazyFrames.
+:func:`open_run` reads a run folder's tables back as polars LazyFrames. With ``--ray``,
+:mod:`pipeline.cluster` runs each part's work, the join's ranges and the nightly's
+families on a Ray cluster (:mod:`pipeline.spread`: where per-part work runs).
 """
 import os as _os
 from pathlib import Path as _Path

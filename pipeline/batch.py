@@ -3,8 +3,8 @@
 A family is a sub-folder holding part files; :func:`run_family` runs it into its own run
 folder and returns its summary row, whatever happens (a failure is a row with its error,
 and the other families still run). :func:`run_families` runs them one after another, or
-with a :class:`pipeline.cluster.Cluster` as one Ray task each (as many at once as the
-cluster has CPUs), and yields the rows as they finish; :func:`write_summary` writes the
+with a :class:`pipeline.cluster.Cluster` as one Ray task each (each takes a whole node:
+as many at once as the cluster has nodes), and yields the rows as they finish; :func:`write_summary` writes the
 table ``nightly.parquet`` (and ``nightly.json``).
 """
 import json
@@ -85,8 +85,9 @@ def run_families(found, out, cfg, log, cluster=None):
     from .cluster import WorkerLog
 
     t0 = time.perf_counter()
+    cpus = cluster.node_cpus        # a family takes a whole node, its threads every core
     refs = [cluster.submit(run_family, (folder, out_folder(out, folder), cfg, WorkerLog(cluster.quiet)),
-                           f"smcog family {folder.name}") for folder in found]
+                           f"smcog family {folder.name}", cpus) for folder in found]
     for i, row, error in cluster.each(refs, "nightly: families"):
         if error is not None:
             row = _row(found[i], out_folder(out, found[i]), cfg)

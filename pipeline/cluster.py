@@ -10,7 +10,12 @@ What runs where:
   keeps the cover mode's threshold loop, hands each range its share of every batch of
   grasps to search, and unions the ranges' matches into ``matches.parquet``
   (:class:`RangeSearches`); the descent, the cover and the design run on the driver;
-* the nightly (:mod:`pipeline.batch`): a Ray task per family.
+* the nightly (:mod:`pipeline.batch`): a Ray task per family, which takes a whole node
+  (the CPUs of the smallest node: a family's numba and DuckDB threads use every core, as
+  they do locally), so N nodes run N families at a time.
+
+Per-part tasks ask for one CPU and join ranges one CPU (one DuckDB thread) each; both
+are spread over the nodes.
 
 The run folder must be on a path every node sees. The outputs are those of a run without
 ``--ray``: the same functions on the same inputs, and the join's ranges are whole groups
@@ -23,6 +28,7 @@ Python error in a task is raised in the driver as it is (bad input stays exit 2)
 
 Ray is imported here only, and this module only with ``--ray``.
 """
+import copy
 import os
 import socket
 import sys
@@ -36,6 +42,7 @@ from .errors import ClusterError, WorkerLostError
 ROOT = Path(__file__).resolve().parent.parent
 RETRIES = 2            # a task or a join range runs at most 3 times
 CONNECT_TIMEOUT_S = 5.0
+_connected = None      # the address this process is a driver of
 
 
 def _call(fn, args):
@@ -81,8 +88,9 @@ def connect(address, quiet=False):
     """
     import ray
 
+    global _connected
     if ray.is_initialized():
-        if getattr(connect, "address", None) == address:
+        if _connected == address:
             return ray
         ray.shutdown()
     if address != "auto":
@@ -97,7 +105,7 @@ def connect(address, quiet=False):
     except (ConnectionError, RuntimeError, ValueError) as e:
         raise ClusterError(f"--ray {address}: cannot connect to a Ray cluster: {str(e).splitlines()[0]}; start one "
                            "with `ray start --head` or give --ray HOST:PORT of its head; nothing was written") from None
-    connect.address = address
+    _connected = address
     return ray
 
 
@@ -105,41 +113,49 @@ def shutdown():
     """Disconnect this process from its cluster (the cluster keeps running)."""
     import ray
 
+    global _connected
     if ray.is_initialized():
         ray.shutdown()
-    connect.address = None
+    _connected = None
 
 
 class Cluster:
     """A connection to a Ray cluster, with the interface of :class:`pipeline.spread.Serial`
     (``map``, ``log``) plus the split join (:meth:`range_searches`).
 
-    ``log`` (the run's) hears the progress of ``map``; the work itself logs through a
-    :class:`WorkerLog`. ``work`` is a folder every node sees (the join's range files)."""
+    ``report_to`` (a run's log, :meth:`for_run`) hears the progress of ``map``; the work
+    itself logs through ``log``, a :class:`WorkerLog`. ``work`` is a folder of the run
+    every node sees (the join's range files and spill folders)."""
 
-    def __init__(self, address, quiet=False, log=None, work=None):
+    def __init__(self, address, quiet=False):
         self.address, self.quiet = address, quiet
         self.ray = connect(address, quiet)
-        self.report_to = log or (lambda m: None)
+        self.report_to = lambda m: None
         self.log = WorkerLog(quiet)
-        self.work = work
+        self.work = None
         self._task = self.ray.remote(num_cpus=1, max_retries=RETRIES)(_call)
 
     def for_run(self, log, work):
         """This connection with a run's log and work folder."""
-        c = object.__new__(Cluster)
-        c.__dict__.update(self.__dict__)
-        c.report_to, c.work = log, Path(work)
-        return c
+        bound = copy.copy(self)
+        bound.report_to, bound.work = log, Path(work)
+        return bound
 
     @property
     def cpus(self):
         """The cluster's CPUs (what the join is split into)."""
         return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
 
-    def submit(self, fn, args, name):
-        """A Ray task ``fn(*args)`` (retried when its worker dies); its ObjectRef."""
-        return self._task.options(name=name).remote(fn, args)
+    @property
+    def node_cpus(self):
+        """The CPUs of the smallest node: what a task that takes a whole node asks for."""
+        sizes = [n["Resources"].get("CPU", 0) for n in self.ray.nodes() if n.get("Alive")]
+        return max(1, int(min([s for s in sizes if s] or [1])))
+
+    def submit(self, fn, args, name, cpus=1):
+        """A Ray task ``fn(*args)`` of ``cpus`` CPUs, placed to spread over the nodes and
+        retried when its worker dies; its ObjectRef."""
+        return self._task.options(name=name, num_cpus=cpus, scheduling_strategy="SPREAD").remote(fn, args)
 
     def each(self, refs, what):
         """Yield ``(i, value, error)`` for task ``refs[i]`` as each finishes: ``error`` is the
@@ -248,7 +264,8 @@ class RangeSearches:
         self.parts = con.execute("select count(distinct part) from range_refs").fetchall()[0][0]
         rows = con.execute(sql.text("match/ranges"), {"ranges": cluster.cpus}).fetchall()
         self.ranges = [(lo, hi) for _, lo, hi, _ in rows]
-        actor = cluster.ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES)(JoinRange)
+        actor = cluster.ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES,
+                                   scheduling_strategy="SPREAD")(JoinRange)
         self.actors = [actor.remote(features_glob, cfg, (lo, hi),
                                       str(cluster.work / f"range-{k}"), cluster.quiet)
                        for k, (lo, hi) in enumerate(self.ranges)]
@@ -369,7 +386,7 @@ class LocalCluster:
                     continue
                 if state != "Z":          # a zombie has ended (whoever reaps it)
                     procs[int(d.name)] = (int(ppid), cmd)
-        mine = {pid for pid, (_, cmd) in procs.items() if self.temp_dir in cmd}
+        mine = {pid for pid, (_, cmd) in procs.items() if self.temp_dir in cmd and pid != os.getpid()}
         while True:
             kids = {pid for pid, (ppid, _) in procs.items() if ppid in mine} - mine
             if not kids:
