@@ -55,7 +55,7 @@ def boundary_band(part, band, path):
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(0.15 + 0.6 * (k - 1) / max(m - 1, 1)))
                for k in range(1, m + 1)]
     axes[1].legend(handles, [f"layer {k}" for k in range(1, m + 1)], fontsize=7, loc="upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.1, top=0.9, wspace=0.15)   # fixed: tight_layout is slow
     try:
         with store.atomic(path) as tmp:
             fig.savefig(tmp, dpi=90, format="png")

@@ -74,7 +74,7 @@ def deflection_figure(part, pl, field, gi, path):
     ax.set_aspect("equal")
     ax.set_title(f"grasp {gi} on {part.name}: sag under its own weight", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.1, top=0.93)   # fixed: tight_layout costs 0.1 s a figure
     _save(fig, path)
 
 
@@ -105,7 +105,7 @@ def quality_figure(name, hist, window, path):
     ax.set_ylabel("grasps per unit Q")
     ax.set_title(f"{name}: VBQM distribution ({window['candidates']:,} candidates in the window)", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.91)
     _save(fig, path)
 
 
@@ -136,7 +136,7 @@ def grasp_figure(part, pl, gi, path):
     ax.set_zlim(c[2] - r, c[2] + r)
     ax.set_title(f"grasp {gi} on {part.name}", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.04, top=0.95)
     _save(fig, path)
 
 

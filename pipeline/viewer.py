@@ -270,7 +270,7 @@ def overlay_figure(doc, loaded, gi, path):
     ax.set_ylabel("gripper y (mm)")
     ax.set_title(f"grasp {gi}: every part it serves, seen along the gripper's z axis", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.12, right=0.72, bottom=0.1, top=0.93)   # the legend right of the axes
     _save(fig, path)
 
 
