@@ -191,8 +191,11 @@ class Cluster:
     def map(self, fn, items, what):
         """``[fn(*args) for args in items]``, one Ray task each; the first error is raised."""
         refs = [self.submit(fn, args, f"smcog {what} {i}") for i, args in enumerate(items)]
+        if not refs:
+            return []
         out = [None] * len(refs)
         done = 0
+        progress.report(self.report_to, what, 0, len(refs), "parts")     # the clock starts here
         for i, value, error in self.each(refs, what):
             if error is not None:
                 for r in refs:

@@ -49,6 +49,11 @@ Two modes (``matches.mode``):
   every other part, for ad-hoc SQL.
 
 Both give the same design (``tests/test_matches.py``).
+
+On a Ray cluster (``--ray``, :mod:`pipeline.cluster`) the join is split into disjoint
+ranges of the references' first side bin, each prepared in its own DuckDB
+(:func:`prepare_range`); :func:`join` runs the same searches through
+:class:`Searches` or its split counterpart, with the same matches.
 """
 import math
 import time

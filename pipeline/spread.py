@@ -18,6 +18,8 @@ class Serial:
 
     def map(self, fn, items, what):
         out = []
+        if items:
+            progress.report(self.log, what, 0, len(items), "parts")     # the clock starts here
         for args in items:
             out.append(fn(*args))
             progress.report(self.log, what, len(out), len(items), "parts")
