@@ -17,23 +17,13 @@ from pathlib import Path
 
 import duckdb
 
-from . import store
+from . import api, store
 from .errors import InputError
 
-VIEWS = {
-    "parts": "parts.parquet",
-    "boundary": "boundary",
-    "quality": "quality/histogram.parquet",
-    "windows": "quality/window.parquet",
-    "candidates": "candidates",
-    "features": "features",
-    "matches": "matches.parquet",
-    "descent": "descent.parquet",
-    "cover": "cover.parquet",
-    "design": "design.parquet",
-    "ranking": "ranking.parquet",
-    "deflection": "deflection.parquet",
-}
+# view -> path in the run folder: the API's tables (pipeline.api.TABLES), the window
+# table under its SQL name ``windows``
+VIEWS = {("windows" if name == "window" else name): path for name, (path, _) in api.TABLES.items()}
+
 ALLOWED = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
 
 
