@@ -331,8 +331,15 @@ class RangeSearches:
         for a in self.actors:
             self.cluster.ray.kill(a)
         self.actors = []
-        for p in paths:
+        for p in paths:           # in matches.parquet now; free the disk before the run goes on
             Path(p).unlink(missing_ok=True)
+
+
+def free_port():
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 class LocalCluster:
@@ -353,15 +360,12 @@ class LocalCluster:
         self.address = self.temp_dir = None
 
     def __enter__(self):
-        import shutil
         import subprocess
         import tempfile
 
         ray = str(Path(sys.executable).parent / "ray")
         self.temp_dir = tempfile.mkdtemp(prefix="smcog-ray-", dir="/tmp")    # short: Ray's socket paths
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+        port = free_port()
         self.address = f"127.0.0.1:{port}"
         common = ["--disable-usage-stats"] + (["--num-cpus", str(self.cpus)] if self.cpus else []) + (
             ["--object-store-memory", str(int(self.object_store_bytes))] if self.object_store_bytes else [])

@@ -47,7 +47,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import (boundary, candidates, config, cover, descent, design, export, figures, matches, parts, physics,
-               progress, quality, rank, report, sql, store)
+               quality, rank, report, sql, store)
 from .errors import InputError, MemoryLimitError
 from .spread import Serial
 

@@ -7,7 +7,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,19 +16,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import examples
-from pipeline.cluster import LocalCluster
+from pipeline.cluster import LocalCluster, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ["--config", str(ROOT / "configs" / "default.toml")]
 BETA = ["--set", "quality.beta=20000"]    # as the plates_run fixture
 FAST = ["--set", "quality.beta=5000"]
 pytestmark = pytest.mark.ray
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +154,7 @@ def test_family_whose_worker_dies_on_every_try_is_reported_failed(cluster, tmp_p
 
 
 def test_unreachable_cluster_is_a_clear_error_and_writes_nothing(example_family, tmp_path):
-    address = f"127.0.0.1:{_free_port()}"
+    address = f"127.0.0.1:{free_port()}"
     proc = _run(example_family, "--out", tmp_path / "out", ray=address)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 2 and f"--ray {address}: cannot reach a Ray cluster" in stderr
