@@ -298,9 +298,8 @@ class Progress:
 
 
 def count_and_fill(w, cfg, v_hi, log, what="counting"):
-    """:func:`count_window` and :func:`fill` of part ``w`` up to ``v_hi``; returns ``w``."""
-    if what == "counting":
-        log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
+    """:func:`count_window` and :func:`fill` of part ``w`` up to ``v_hi`` (``what``: the
+    progress line's name for the pass); returns ``w``."""
     count_window(w, cfg, v_hi, Progress(log, f"quality: part {w.name}: {what}"))
     fill(w, cfg, v_hi)
     w.v_hi_used = v_hi
@@ -325,6 +324,8 @@ def window(bands, cfg, rng, log=print, spread=None):
     v_max = max(w.v_max for w in windows)
     v_top = min(w.v_max for w in windows)
     v_hi = v_top * (1 + TIE)      # a part maximum a hair below another's is the same grasp
+    for w in windows:
+        log(f"quality: part {w.name}: {len(w.points)} boundary triangles, V max {w.v_max:.6g}")
     windows = spread.map(count_and_fill, [(w, cfg, v_hi, spread.log) for w in windows], "quality: parts counted")
     key_min = max(w.key_min_part for w in windows)
     v_min = max(w.v_min_part for w in windows)
