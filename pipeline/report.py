@@ -140,13 +140,13 @@ def grasp_figure(part, pl, gi, path):
     _save(fig, path)
 
 
-def _save(fig, path):
+def _save(fig, path, bbox_inches=None):
     import io
 
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.savefig(buf, dpi=80, format="png")
+    fig.savefig(buf, dpi=80, format="png", bbox_inches=bbox_inches)
     plt.close(fig)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -270,8 +270,9 @@ def overlay_figure(doc, loaded, gi, path):
     ax.set_ylabel("gripper y (mm)")
     ax.set_title(f"grasp {gi}: every part it serves, seen along the gripper's z axis", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.subplots_adjust(left=0.12, right=0.72, bottom=0.1, top=0.93)   # the legend right of the axes
-    _save(fig, path)
+    # the legend right of the axes holds the part names, of any length: the saved image
+    # grows to hold it (tight_layout leaves a legend outside the axes cut off)
+    _save(fig, path, bbox_inches="tight")
 
 
 def vendored_sha256():
