@@ -97,7 +97,9 @@ def families(repeat, limit, names=("step3", "brackets3"), clamps=(3, 4, 5, 6)):
 def curve(repeat, beta):
     import pyarrow.parquet as pq
 
-    from pipeline import boundary, config, parts, quality
+    from pipeline.core import config
+    from pipeline.mesh import boundary, parts
+    from pipeline.search import quality
 
     with tempfile.TemporaryDirectory() as tmp:
         _pipeline(SHARED / "parts/doors4", ROOT / "configs/paper.toml", ["quality.beta=1000"], Path(tmp) / "b")
@@ -114,11 +116,11 @@ def curve(repeat, beta):
             for name, t in full.items():
                 keep = np.sort(rng.choice(len(t["x"]), size, replace=False))
                 bands[name] = {k: [v[i] for i in keep] for k, v in t.items()}
-            quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)   # compiled, warm
+            quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)   # compiled, warm
             ts = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
+                quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
                 ts.append(time.perf_counter() - t0)
             sizes.append(size)
             secs.append(statistics.median(ts))

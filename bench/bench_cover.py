@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import cover  # noqa: E402
+from pipeline.design import cover  # noqa: E402
 
 
 def family(rng, n_parts, n_sets):

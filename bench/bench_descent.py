@@ -27,17 +27,19 @@ sys.path.insert(0, str(ROOT))
 FAMILIES = {
     "flange": (None, "default.toml", ["quality.beta=20000"]),
     "doors4": (SHARED / "parts" / "doors4", "default.toml", []),
-    "doors4-off": (SHARED / "parts" / "doors4", "default.toml", ["quality.descent=false"]),
+    "doors4-off": (SHARED / "parts" / "doors4", "default.toml", ["descent.enabled=false"]),
     "doors4-paper": (SHARED / "parts" / "doors4", "paper.toml", []),
     "openamr": (SHARED / "real" / "openamr", "default.toml", []),
-    "openamr-paper-window": (SHARED / "real" / "openamr", "default.toml", ["quality.descent=false"]),
+    "openamr-paper-window": (SHARED / "real" / "openamr", "default.toml", ["descent.enabled=false"]),
     "shells": (SHARED / "real" / "shells", "default.toml", []),
 }
 
 
 def child(name):
     """One run in this process; print its figures as JSON."""
-    from pipeline import config, examples, run
+    from pipeline import run
+    from pipeline.core import config
+    from pipeline.mesh import examples
 
     folder, config_file, overrides = FAMILIES[name]
     with tempfile.TemporaryDirectory() as tmp:

@@ -19,15 +19,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pipeline import boundary, config, kernels, parts, run  # noqa: E402
+from pipeline import run  # noqa: E402
+from pipeline.core import config  # noqa: E402
+from pipeline.mesh import boundary, parts  # noqa: E402
+from floor import floor_pass  # noqa: E402
 
 
 def floor_seconds(bands):
     pts = [np.column_stack([b["x"], b["y"], b["z"]]) for b in bands]
-    kernels.floor_pass(pts[0][:50])          # compile outside the timing
+    floor_pass(pts[0][:50])          # compile outside the timing
     t = time.perf_counter()
     for p in pts:
-        kernels.floor_pass(p)
+        floor_pass(p)
     return time.perf_counter() - t, sum(len(p) * (len(p) - 1) * (len(p) - 2) // 6 for p in pts)
 
 

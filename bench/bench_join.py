@@ -13,7 +13,7 @@ It prints a table of medians and the ratios (run / enumeration floor, matches / 
 floor), and on blanks4 the growth of the join with beta with its fitted exponent.
 
     .venv/bin/python bench/bench_join.py [--repeat 3] [--families blanks4,doors4,...]
-        [--modes cover,full] [--growth] [--out bench/out/join.json]
+        [--modes bounded,full] [--growth] [--out bench/out/join.json]
 """
 import argparse
 import json
@@ -42,7 +42,10 @@ def child(parts, config_file, overrides):
     """One run in this process; print its figures as JSON."""
     import numpy as np
 
-    from pipeline import boundary, config, kernels, parts as parts_mod, run, sql, store
+    from pipeline import run
+    from pipeline.core import config, sql, store
+    from pipeline.mesh import boundary, parts as parts_mod
+    from floor import floor_pass
 
     cfg = config.load(ROOT / "configs" / config_file, overrides)
     with tempfile.TemporaryDirectory() as out:
@@ -52,17 +55,17 @@ def child(parts, config_file, overrides):
         con = sql.connect(memory_gib=cfg["matches"]["memory_gib"], spill_dir=Path(out) / ".spill")
         t = time.perf_counter()
         con.execute("create temp table sorted as select * from read_parquet($1) order by part, bin_0, bin_1, bin_2",
-                    [store.glob(Path(out) / "features")]).fetchall()
+                    [store.stage_files(out, "features")]).fetchall()
         sort_floor = time.perf_counter() - t
         n_features = con.execute("select count(*) from sorted").fetchall()[0][0]
         con.close()
         loaded = [parts_mod.load(f, cfg, cache=Path(out) / "meshes") for f in parts_mod.discover(parts)]
     pts = [np.column_stack([b["x"], b["y"], b["z"]]) for b in
            (boundary.band(p, cfg["boundary"]["layers"]) for p in loaded)]
-    kernels.floor_pass(pts[0][:50])
+    floor_pass(pts[0][:50])
     t = time.perf_counter()
     for p in pts:
-        kernels.floor_pass(p)
+        floor_pass(p)
     floor = time.perf_counter() - t
     print(json.dumps({"wall": wall, "seconds": res["seconds"], "peak_rss_gib": res["peak_rss_gib"],
                       "floor": floor, "sort_floor": sort_floor, "features": n_features,
@@ -109,7 +112,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--modes", default="cover,full")
+    ap.add_argument("--modes", default="bounded,full")
     ap.add_argument("--growth", action="store_true", help="blanks4: join seconds against beta")
     ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "join.json"))
     args = ap.parse_args()
@@ -117,16 +120,16 @@ def main():
         subprocess.run([sys.executable, "-m", "pipeline", "example", str(ROOT / "examples" / "plates")],
                        cwd=ROOT, check=True, capture_output=True)
     rows = []
-    print(f"{'family':8} {'mode':5} {'cand':>9} {'run s':>7} {'x floor':>7} {'match s':>7} "
+    print(f"{'family':8} {'mode':7} {'cand':>9} {'run s':>7} {'x floor':>7} {'match s':>7} "
           f"{'x sort':>6} {'RSS GiB':>7}  design", flush=True)
     for name in args.families.split(","):
         for mode in args.modes.split(","):
             r = measure(name, mode, args.repeat)
             rows.append(r)
             if "error" in r:
-                print(f"{name:8} {mode:5} failed: {r['error']}", flush=True)
+                print(f"{name:8} {mode:7} failed: {r['error']}", flush=True)
                 continue
-            print(f"{name:8} {mode:5} {r['candidates']:9,} {r['run_s']:7.1f} {r['run_over_floor']:7.2f} "
+            print(f"{name:8} {mode:7} {r['candidates']:9,} {r['run_s']:7.1f} {r['run_over_floor']:7.2f} "
                   f"{r['matches_s']:7.1f} {r['matches_over_sort_floor']:6.1f} {r['peak_rss_gib']:7.2f}  "
                   f"{'common' if r['common'] else str(r['grasps']) + ' grasps'}", flush=True)
     growth = None

@@ -22,11 +22,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 PY = str(ROOT / ".venv/bin/python")
 FAMILIES = {"blanks4": SHARED / "parts/blanks4", "brackets3": SHARED / "parts/brackets3",
             "doors4": SHARED / "parts/doors4", "step3": SHARED / "parts/step3",
             "openamr": SHARED / "real/openamr", "shells": SHARED / "real/shells"}
-from pipeline.cluster import LocalCluster  # noqa: E402
+from local_cluster import LocalCluster  # noqa: E402
 
 PER_PART = ("parts", "boundary", "quality", "candidates")     # a Ray task per part
 SERIAL = ("cover", "design", "report")                        # on the driver

@@ -1,4 +1,5 @@
-"""The nightly batch (``jobs/nightly.py``): a design for every family folder of a root.
+"""The nightly batch (``smcog nightly ROOT``, ``make nightly``): a design for every family
+folder of a root.
 
 A family is a sub-folder holding part files; :func:`run_family` runs it into its own run
 folder and returns its summary row, whatever happens (a failure is a row with its error,
@@ -12,8 +13,11 @@ import time
 import traceback
 from pathlib import Path
 
-from . import parts, run, store
-from .errors import InputError, VerificationError
+from . import run
+from .core import store
+from .core.errors import InputError, VerificationError
+from .core.progress import StderrLog
+from .mesh import parts
 
 COLUMNS = (("family", "string"), ("parts", "int64"), ("clamps", "int64"), ("status", "string"),
            ("grasps", "int64"), ("common", "bool_"), ("search", "string"), ("seconds", "float64"),
@@ -82,11 +86,9 @@ def run_families(found, out, cfg, log, cluster=None):
         for folder in found:
             yield run_family(folder, out_folder(out, folder), cfg, log)
         return
-    from .cluster import WorkerLog
-
     t0 = time.perf_counter()
     cpus = cluster.node_cpus        # a family takes a whole node, its threads every core
-    refs = [cluster.submit(run_family, (folder, out_folder(out, folder), cfg, WorkerLog(cluster.quiet)),
+    refs = [cluster.submit(run_family, (folder, out_folder(out, folder), cfg, StderrLog(cluster.quiet)),
                            f"smcog family {folder.name}", cpus) for folder in found]
     for i, row, error in cluster.each(refs, "nightly: families"):
         if error is not None:
@@ -94,6 +96,14 @@ def run_families(found, out, cfg, log, cluster=None):
             row["error"] = f"{type(error).__name__}: {error}"
             row["seconds"] = round(time.perf_counter() - t0, 3)
         yield row
+
+
+def describe(row):
+    """The line the nightly prints for a family as it finishes."""
+    r = row
+    return (f"{r['family']}: {r['status']}, {r['parts']} parts, {r['grasps']} grasps of {r['clamps']} clamps, "
+            + (f"{r['search']}, " if r["search"] else "")
+            + f"{r['seconds']:.1f} s" + (f" ({r['error']})" if r["error"] else ""))
 
 
 def write_summary(rows, out):

@@ -1,44 +1,80 @@
-"""Command line: ``python -m pipeline run DIR [--config FILE] [--out DIR] [--set k=v ...]``,
-``python -m pipeline sql RUN`` (read-only SQL over a run), ``python -m pipeline example DIR``.
-
-Exit status: 0 a verified design with one grasp common to all parts; 2 bad input (one
-line naming the file and the problem; also a run folder another run holds); 3 the run
-completed but no one grasp serves every part (the design is then the minimum cover, or
-nothing when some part has no grasp; with the descent on, none down to its floor or
-budget); 4 a design failed its verification; 5 an output could not be written (disk
-full, permissions); 6 DuckDB's memory limit; 7 (``--ray``) a Ray worker died on every
-try of a task. A Ray cluster that cannot be reached is bad input (2), before anything
-is written.
+"""Command line: ``smcog run PARTS``, ``smcog sql RUN``, ``smcog nightly ROOT``,
+``smcog example DIR`` (also ``python -m pipeline ...``); ``smcog --help`` lists them and
+:data:`EXIT` gives the exit status of a run (the README's table is generated from it).
 """
 import argparse
 import sys
-import time
 from pathlib import Path
 
-from .errors import InputError, MemoryLimitError, VerificationError, WorkerLostError
+from . import __version__
+from .core.errors import InputError, MemoryLimitError, VerificationError, WorkerLostError
+
+EXIT = (
+    (0, "a verified design with one grasp common to all parts"),
+    (2, "bad input: one line naming the file and the problem; also a run folder another run holds "
+        "(a lock, `<run>/.lock`) and a Ray cluster that cannot be reached (nothing is written)"),
+    (3, "the run completed but no one grasp serves every part: the design is then the verified minimum "
+        "cover, several grippers, or nothing when a part has no grasp (with the descent on: none down to "
+        "its floor or its budget, which the log and `run.json` say)"),
+    (4, "a design failed its verification"),
+    (5, "an output could not be written (disk full, permissions); finished stages are kept"),
+    (6, "the join needed more than its memory limit `matches.memory_gib` (one line naming the stage, the limit "
+        "and the key); finished stages are kept"),
+    (7, "(with `--ray`) a Ray worker died on each of the 3 tries of a task; finished stages are kept"),
+)
+NIGHTLY_EXIT = (
+    (0, "every family ran (designed, no design or unchanged)"),
+    (1, "a family failed (its row says why; the others ran)"),
+    (2, "bad arguments, a missing root or a Ray cluster that cannot be reached (nothing is written)"),
+)
+
+
+def exit_table(codes):
+    """Exit codes as a Markdown table (the README's, generated from :data:`EXIT`)."""
+    return "\n".join(["| exit | meaning |", "|---|---|"] + [f"| {c} | {m} |" for c, m in codes])
+
+
+def _epilog(codes):
+    return "exit status:\n" + "\n".join(f"  {c}  {m.replace('`', '')}" for c, m in codes)
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="design a common gripper for a folder of part meshes")
+    p = argparse.ArgumentParser(prog="smcog", description="Design one gripper (n sheet-metal clamps) for a family "
+                                "of sheet-metal parts (SM-COG).", epilog=_epilog(EXIT),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"smcog {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", help="design a common gripper for a folder of parts", epilog=_epilog(EXIT),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("parts", help="folder of parts (STL, OBJ, PLY, OFF, STEP, IGES)")
-    r.add_argument("--config", default=None, help="TOML config (default: built-in defaults)")
+    r.add_argument("--config", default=None, help="TOML config (default: built-in defaults, configs/default.toml)")
     r.add_argument("--out", default=None, help="run folder (default: runs/<parts folder name>)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set quality.measure=trace (repeatable)")
+                   help="override a config key, e.g. --set quality.measure=trace (repeatable; docs/config.md)")
     r.add_argument("--quiet", action="store_true", help="print only the result")
     r.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run each part's stages and the join on the Ray cluster at ADDRESS (its head's "
                         "HOST:PORT, or auto); the run folder must be on a path every node sees")
-    e = sub.add_parser("example", help="write the built-in example family of parts")
-    e.add_argument("folder")
-    q = sub.add_parser("sql", help="read-only SQL over a run folder (stdin script or a prompt)")
+    q = sub.add_parser("sql", help="read-only SQL over a run folder (a script on stdin, or a prompt)")
     q.add_argument("run", help="a run folder (the --out of a run)")
+    n = sub.add_parser("nightly", help="design a gripper for every family folder under ROOT, incrementally",
+                       epilog=_epilog(NIGHTLY_EXIT), formatter_class=argparse.RawDescriptionHelpFormatter)
+    n.add_argument("root", help="folder of families (each a sub-folder of part files)")
+    n.add_argument("--out", default=str(Path("runs") / "nightly"), help="where each family's run folder and "
+                   "the summary nightly.parquet go (default: runs/nightly)")
+    n.add_argument("--config", default=None, help="TOML config (default: built-in defaults, configs/default.toml)")
+    n.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (repeatable)")
+    n.add_argument("--quiet", action="store_true", help="print only the families' rows")
+    n.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run every family as a task on the Ray cluster at ADDRESS (HOST:PORT or auto)")
+    e = sub.add_parser("example", help="write the built-in example family of parts into a folder")
+    e.add_argument("folder")
     return p
 
 
 def describe(result, out):
+    """The lines a run prints when it ends: the result, the search, the window, the seconds."""
     lines = []
     if result["grasps"] == 0:
         lines.append("NO DESIGN: no set of grasps serves every part.")
@@ -47,7 +83,7 @@ def describe(result, out):
     elif result["common"]:
         n = result["grasps_common_to_all"]
         if result.get("matches_searched") == "contenders":
-            how = (f"{n:,} distinct grasps serve all among those that could be the best (matches.mode = cover; "
+            how = (f"{n:,} distinct grasps serve all among those that could be the best (matches.mode = bounded; "
                    "--set matches.mode=full counts every one)")
         else:
             how = f"{n:,} distinct grasps serve all"
@@ -56,7 +92,7 @@ def describe(result, out):
         lines.append(f"no common grasp; minimum cover: {result['grasps']} grasps")
     d = result.get("descent") or {}
     if d.get("ran"):
-        from . import descent
+        from .join import descent
         lines.append(f"  descent below the window: {len(d['levels'])} levels led by {d['leader']}, down to "
                      f"Q = {d['lowest_q']:.4g}; {descent.verdict(d)}")
     w = result["window"]
@@ -70,32 +106,31 @@ def describe(result, out):
     return "\n".join(lines)
 
 
-def main(argv=None):
-    args = _parser().parse_args(argv)
-    if args.command == "example":
-        from . import examples
-        for path in examples.write_family(args.folder):
-            print(path)
-        return 0
-    if args.command == "sql":
-        from . import session
-        try:
-            return session.main(args.run)
-        except InputError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-    from . import config, run
-    from .progress import TerminalLog
-    log = (lambda *a, **k: None) if args.quiet else TerminalLog() if sys.stderr.isatty() else (
-        lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True))
+def _log(quiet):
+    from .core.progress import StderrLog, TerminalLog
+
+    return StderrLog(quiet=True) if quiet else TerminalLog() if sys.stderr.isatty() else StderrLog()
+
+
+def _cluster(address, quiet):
+    """A :class:`pipeline.cluster.Cluster` at ``address``, or None (Ray is imported only with --ray)."""
+    if not address:
+        return None
+    from . import cluster
+
+    return cluster.Cluster(address, quiet=quiet)
+
+
+def _run(args):
+    from . import run
+    from .core import config
+
     cluster = None
     try:
         cfg = config.load(args.config, args.overrides)
         out = Path(args.out) if args.out else Path("runs") / Path(args.parts).resolve().name
-        if args.ray:
-            from . import cluster as ray_cluster      # Ray is imported only with --ray
-            cluster = ray_cluster.Cluster(args.ray, quiet=args.quiet)
-        result = run.run(args.parts, out, cfg, log=log, cluster=cluster)
+        cluster = _cluster(args.ray, args.quiet)
+        result = run.run(args.parts, out, cfg, log=_log(args.quiet), cluster=cluster)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -115,6 +150,55 @@ def main(argv=None):
         return 5
     finally:
         if cluster is not None:
-            ray_cluster.shutdown()
+            cluster.close()
     print(describe(result, out))
     return 0 if result["common"] else 3
+
+
+def _nightly(args):
+    from . import batch
+    from .core import config
+
+    log = _log(args.quiet)
+    cluster = None
+    try:
+        cfg = config.load(args.config, args.overrides)
+        found = batch.families(args.root)
+        cluster = _cluster(args.ray, args.quiet)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    try:
+        for r in batch.run_families(found, out, cfg, log, cluster):
+            rows.append(r)
+            print(batch.describe(r), flush=True)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    rows = batch.write_summary(rows, out)
+    failed = [r["family"] for r in rows if r["status"] == "failed"]
+    print(f"nightly: {len(rows)} families, {len(failed)} failed" + (f": {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+def main(argv=None):
+    """The ``smcog`` command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.command == "example":
+        from .mesh import examples
+        for path in examples.write_family(args.folder):
+            print(path)
+        return 0
+    if args.command == "sql":
+        from .output import session
+        try:
+            return session.main(args.run)
+        except InputError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    if args.command == "nightly":
+        return _nightly(args)
+    return _run(args)

@@ -7,25 +7,26 @@
     out/figures/boundary/<name>.png          the band of each part, drawn (Fig. 6)
     out/report.html                          the self-contained report (Figs. 6-8, design table)
     out/quality/histogram.parquet            VBQM histogram (exact on the window region)
-    out/quality/window.parquet               V_max, Q_max, Q_min, per-part figures
+    out/quality/windows.parquet              the window of each part: V_max, Q_max, Q_min
     out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
     out/features/part=<name>/data.parquet    every admissible view of every candidate
     out/matches.parquet                      per candidate and other part: its best match
     out/descent.parquet                      the levels searched below the window (when no
                                              grasp of the window serves every part), whose
-                                             candidates are candidates/part=<name>/level-<k>.parquet
+                                             candidates and features are in out/descent/
     out/cover.parquet                        per candidate: the parts it serves, worst q
     out/ranking.parquet                      the grasps cover.rank compared by their physics
     out/design.json, out/design.parquet      the verified end-effector design, with the
-                                             physics of every placement (pipeline.physics)
+                                             physics of every placement (pipeline.design.physics)
     out/deflection.parquet                   the sag of every placement at the plate's vertices
-    out/design.glb, out/design.step          the design for other tools (pipeline.export)
+    out/design.glb, out/design.step          the design for other tools (pipeline.design.export)
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
 
 The pipeline is the table :data:`STAGES`: each stage declares its name, the stages it
-needs, the config keys it reads and its outputs, and its key (recorded in the manifest)
-is derived from those alone (:func:`stage_key`). One loop runs each stage, or reads it
+needs and its outputs; the config keys it reads are the schema's
+(:func:`pipeline.core.config.stage_keys`), and its key (recorded in the manifest) is
+derived from those alone (:func:`stage_key`). One loop runs each stage, or reads it
 back when the manifest records it complete with the same key and its outputs exist, and
 times it; so a killed run picks up where it stopped and a changed key recomputes exactly
 the stages that read it and those after them.
@@ -46,10 +47,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import (boundary, candidates, config, cover, descent, design, export, figures, matches, parts, physics,
-               quality, rank, report, sql, store)
-from .errors import InputError, MemoryLimitError
-from .spread import Serial
+from .core import config, sql, store
+from .core.errors import InputError, MemoryLimitError
+from .core.spread import Serial
+from .design import cover, export, gripper, physics, rank
+from .join import descent, matches
+from .mesh import boundary, parts
+from .output import figures, report
+from .search import candidates, quality
 
 
 def _key(*items):
@@ -72,14 +77,14 @@ class Context:
     shas: list = None
     loaded: list = None
     bands: dict = None
-    windows: list = None          # quality's in-memory product (None when read back)
-    summary: quality.Window = None  # the window (V_max, Q_max, Q_min, own windows)
+    qualities: list = None        # quality's in-memory product, per part (None when read back)
+    window: quality.Window = None  # the window (V_max, Q_max, Q_min, own windows)
     join: dict = None             # the join's statistics (mode, searched)
-    descent: dict = None          # how far below the window the search went (pipeline.descent)
+    descent: dict = None          # how far below the window the search went (pipeline.join.descent)
     chosen: dict = None           # the cover
     doc: dict = None              # the design document
     checked: int = 0              # placements verified
-    physics_seconds: float = None  # the design's physics (pipeline.physics)
+    physics_seconds: float = None  # the design's physics (pipeline.design.physics)
     seconds: dict = field(default_factory=dict)
     peak_rss: dict = field(default_factory=dict)   # GiB, the process's peak after each stage
     warnings: list = field(default_factory=list)
@@ -90,7 +95,7 @@ class Context:
 
     @property
     def spread(self):
-        """Where per-part work runs (:mod:`pipeline.spread`): the cluster, or here."""
+        """Where per-part work runs (:mod:`pipeline.core.spread`): the cluster, or here."""
         return self.cluster or Serial(self.log)
 
     @property
@@ -105,7 +110,7 @@ class Context:
         """The run's DuckDB connection with views ``candidates`` and (once written) ``matches``."""
         if self._con is None:
             self._con = sql.connect(memory_gib=self.cfg["matches"]["memory_gib"], spill_dir=self.out / ".spill")
-            sql.view_parquet(self._con, "candidates", store.glob(self.out / "candidates"))
+            sql.view_parquet(self._con, "candidates", store.stage_files(self.out, "candidates"))
             if (self.out / "matches.parquet").exists() and self.join is not None:
                 sql.view_parquet(self._con, "matches", str(self.out / "matches.parquet"))
         return self._con
@@ -121,27 +126,26 @@ class Context:
 class Stage:
     """One row of the stage table.
 
-    ``keys`` are config keys (``section`` for a whole section, or ``section.key``);
     ``outputs`` are paths in the run folder (a ``{part}`` in one is each part's name);
     ``run`` computes and writes them (calling ``ctx.before_writing()`` first) and returns
     what the manifest keeps; ``load`` reads a complete stage back from the run folder and
-    the manifest's record.
+    the manifest's record. ``keys``, the config keys it reads, are the schema's
+    (:func:`pipeline.core.config.stage_keys`).
     """
 
     name: str
     needs: tuple
-    keys: tuple
     outputs: tuple
     run: Callable
     load: Callable
 
+    @property
+    def keys(self):
+        return config.stage_keys(self.name)
+
 
 def _config_values(cfg, keys):
-    values = {}
-    for k in keys:
-        section, _, name = k.partition(".")
-        values[k] = cfg[section] if not name else cfg[section][name]
-    return values
+    return {k: cfg[k.split(".")[0]][k.split(".", 1)[1]] for k in keys}
 
 
 def stage_key(stage, ctx, keys_so_far):
@@ -230,42 +234,42 @@ def _boundary_back(ctx, record):
 
 def _quality(ctx):
     cfg = ctx.cfg
-    ctx.windows, ctx.summary = quality.window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
-                                              log=ctx.log, spread=ctx.spread)
+    ctx.qualities, ctx.window = quality.find_window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
+                                                    log=ctx.log, spread=ctx.spread)
     ctx.before_writing()
-    store.write_table(quality.histogram_table(ctx.windows, cfg, ctx.summary.v_max),
+    store.write_table(quality.histogram_table(ctx.qualities, cfg, ctx.window.v_max),
                       ctx.out / "quality" / "histogram.parquet")
-    store.write_table(quality.window_table(ctx.windows, ctx.summary), ctx.out / "quality" / "window.parquet")
-    ctx.log(f"quality: window Q_min = {ctx.summary.q_min:.4f}, Q_max = {ctx.summary.q_max:.4f}")
+    store.write_table(quality.windows_table(ctx.qualities, ctx.window), ctx.out / "quality" / "windows.parquet")
+    ctx.log(f"quality: window Q_min = {ctx.window.q_min:.4f}, Q_max = {ctx.window.q_max:.4f}")
     _tie_warnings(ctx)
-    return {"summary": ctx.summary.to_dict()}
+    return {"window": ctx.window.to_dict()}
 
 
 def _tie_warnings(ctx):
-    for name, n in ctx.summary.beta_exceeded.items():
+    for name, n in ctx.window.beta_exceeded.items():
         ctx.warn(f"part {name}: its top {n:,} grasps tie (one value, to 1e-10 of the window top), more than "
                  f"quality.beta = {ctx.cfg['quality']['beta']:,}; all of them are kept")
 
 
 def _quality_back(ctx, record):
-    ctx.summary = quality.Window.from_dict(record["summary"])
+    ctx.window = quality.Window.from_dict(record["window"])
     _tie_warnings(ctx)
 
 
 def _candidates(ctx):
-    if ctx.windows is None:   # quality was read back: its grasps are enumerated again
+    if ctx.qualities is None:   # quality was read back: its grasps are enumerated again
         ctx.log("candidates: the window is complete in the run folder; enumerating its grasps again")
-        ctx.windows, _ = quality.window(ctx.bands, ctx.cfg, np.random.default_rng(ctx.cfg["quality"]["seed"]),
-                                        log=lambda m: None, spread=ctx.cluster)
+        ctx.qualities, _ = quality.find_window(ctx.bands, ctx.cfg, np.random.default_rng(ctx.cfg["quality"]["seed"]),
+                                               log=lambda m: None, spread=ctx.cluster)
     ctx.before_writing()
     # each part's two tables are put as it is built, then freed before the next part is
     # built (one part's feature views in memory at a time, per process)
     spread = ctx.spread
     with store.partitioned(ctx.out / "candidates", "lz4") as put_cand, \
             store.partitioned(ctx.out / "features", "lz4") as put_view:
-        spread.map(candidates.write_part, [(w, ctx.bands[w.name], ctx.summary, ctx.cfg, put_cand, put_view, spread.log)
-                                           for w in ctx.windows], "candidates: parts")
-    ctx.windows = None
+        spread.map(candidates.write_part, [(w, ctx.bands[w.name], ctx.window, ctx.cfg, put_cand, put_view, spread.log)
+                                           for w in ctx.qualities], "candidates: parts")
+    ctx.qualities = None
     return {}
 
 
@@ -277,16 +281,18 @@ def _matches(ctx):
     ctx.before_writing()
     descent.clear(ctx.out)          # a killed descent's levels are not the window's candidates
     con = ctx.con()
-    ctx.join = matches.join(con, store.glob(ctx.out / "features"), ctx.cfg, log=ctx.log, cluster=ctx.cluster)
+    ctx.join = matches.join(con, store.stage_files(ctx.out, "features"), ctx.cfg, log=ctx.log, cluster=ctx.cluster)
     matches.drop_work_tables(con)
-    ctx.descent = {"enabled": ctx.cfg["quality"]["descent"], "ran": False}
+    ctx.descent = {"enabled": ctx.cfg["descent"]["enabled"], "ran": False}
     n = quality.clamps(ctx.cfg)
     if n != 3:
         # the descent's cells and compatible pass are those of a triangle's sorted sides
         ctx.descent["skipped"] = f"the descent searches 3-clamp grasps only (candidates.clamps = {n})"
-    elif ctx.cfg["quality"]["descent"] and not matches.serves_all(con, "matches", len(ctx.names)):
-        ctx.descent = descent.run(ctx)
-        sql.view_parquet(con, "candidates", store.glob(ctx.out / "candidates"))
+    elif ctx.cfg["descent"]["enabled"] and not matches.serves_all(con, "matches", len(ctx.names)):
+        ctx.descent = descent.run(con, ctx.out, ctx.bands, ctx.window, ctx.cfg, ctx.names, log=ctx.log)
+        if descent.warning(ctx.descent, ctx.cfg):
+            ctx.warn(descent.warning(ctx.descent, ctx.cfg))
+        sql.view_parquet(con, "candidates", store.stage_files(ctx.out, "candidates"))
         if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
             ctx.join["searched"] = "contenders"
     store.write_table(descent.table(ctx.descent), ctx.out / "descent.parquet")
@@ -311,7 +317,7 @@ def _cover(ctx):
     if ctx.cfg["cover"]["rank"] != "q" and ctx.chosen["grasps"]:
         t = time.perf_counter()
         ctx.chosen, ranking = rank.choose(con, ctx.chosen, {p.name: p for p in ctx.loaded}, ctx.cfg,
-                                              quality.clamps(ctx.cfg), ctx.summary.own, log=ctx.log)
+                                          quality.clamps(ctx.cfg), ctx.window.own, log=ctx.log)
         ctx.chosen["rank"]["seconds"] = time.perf_counter() - t
         ctx.log(f"cover: ranked {ctx.chosen['rank']['evaluated']} grasps by {ctx.cfg['cover']['rank']} "
                 f"({ctx.chosen['rank']['seconds']:.1f} s)")
@@ -324,18 +330,18 @@ def _cover_back(ctx, record):
 
 
 def _design(ctx):
-    cand_rows, match_rows = design.lookups(ctx.con(), ctx.chosen, quality.clamps(ctx.cfg))
+    cand_rows, match_rows = gripper.lookups(ctx.con(), ctx.chosen, quality.clamps(ctx.cfg))
     ev = physics.Evaluator(ctx.cfg)
-    ctx.doc = design.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
-                           own_windows=ctx.summary.own, evaluator=ev)
-    ctx.checked = design.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
+    ctx.doc = gripper.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
+                            own_windows=ctx.window.own, evaluator=ev)
+    ctx.checked = gripper.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
     ctx.physics_seconds = ev.seconds
     ctx.log(f"design: physics of {ev.placements} placements ({ev.seconds:.1f} s)")
     _physics_warnings(ctx)
     ctx.before_writing()
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
-    store.write_table(design.table(ctx.doc), ctx.out / "design.parquet")
-    store.write_table(design.deflection_table(ctx.doc, ev), ctx.out / "deflection.parquet")
+    store.write_table(gripper.table(ctx.doc), ctx.out / "design.parquet")
+    store.write_table(gripper.deflection_table(ctx.doc, ev), ctx.out / "deflection.parquet")
     export.write_glb(ctx.doc, {p.name: p for p in ctx.loaded}, ctx.out / "design.glb")
     export.write_step(ctx.doc, ctx.out / "design.step")
     return {"checked": ctx.checked, "physics_seconds": ev.seconds}
@@ -379,8 +385,8 @@ def _result(ctx):
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
         "descent": ctx.descent,
-        "window": {"q_min": ctx.summary.q_min, "q_max": ctx.summary.q_max, "v_max": ctx.summary.v_max,
-                   "own": ctx.summary.to_dict()["own"]},
+        "window": {"q_min": ctx.window.q_min, "q_max": ctx.window.q_max, "v_max": ctx.window.v_max,
+                   "own": ctx.window.to_dict()["own"]},
         "candidates": counts,
         "boundary_triangles": {n: len(b["face"]) for n, b in ctx.bands.items()},
         "seconds": {**ctx.seconds, "total": time.perf_counter() - ctx.t_all},
@@ -400,31 +406,21 @@ def _report(ctx):
     return {}
 
 
-_WINDOW = ("quality.measure", "quality.beta", "quality.histogram_bins", "quality.sample_size", "quality.seed")
-_DESCENT = ("quality.descent", "quality.q_floor", "quality.descent_beta", "quality.descent_per_cell",
-            "quality.descent_seconds", "quality.descent_candidates")
-# the quality stage reads the candidate-validity keys (they decide which n-subsets count)
-_VALIDITY = ("candidates.clamps", "candidates.min_clamp_spacing", "candidates.min_height_ratio",
-             "candidates.max_memory_gib")
-
 STAGES = (
-    Stage("parts", (), ("mesh",), ("parts.parquet",), _parts, _parts_back),
-    Stage("boundary", ("parts",), ("boundary",),
-          ("boundary/part={part}/data.parquet", "figures/boundary/{part}.png"),
+    Stage("parts", (), ("parts.parquet",), _parts, _parts_back),
+    Stage("boundary", ("parts",), ("boundary/part={part}/data.parquet", "figures/boundary/{part}.png"),
           _boundary, _boundary_back),
-    Stage("quality", ("boundary",), _WINDOW + _VALIDITY,
-          ("quality/histogram.parquet", "quality/window.parquet"), _quality, _quality_back),
+    # the quality stage reads the candidate-validity keys (they decide which n-subsets count)
+    Stage("quality", ("boundary",), ("quality/histogram.parquet", "quality/windows.parquet"), _quality, _quality_back),
     # the binned feature columns depend on the tolerance and the bins per range
-    Stage("candidates", ("quality",), ("matches.distance_tolerance", "matches.bins_per_range"),
-          ("candidates", "features"), _candidates, _nothing_back),
+    Stage("candidates", ("quality",), ("candidates", "features"), _candidates, _nothing_back),
     # the join, and the descent below the window when the window holds no common grasp
-    # (in cover mode the join searches until it holds the grasps the rank will compare)
-    Stage("matches", ("candidates",), ("matches", "cover.rank", "cover.physics_top") + _DESCENT,
-          ("matches.parquet", "descent.parquet"), _matches, _matches_back),
-    Stage("cover", ("matches",), ("cover", "physics"), ("cover.parquet", "ranking.parquet"), _cover, _cover_back),
-    Stage("design", ("cover",), ("verify", "physics"),
-          ("design.json", "design.parquet", "deflection.parquet", "design.glb", "design.step"), _design, _design_back),
-    Stage("report", ("design",), (), ("run.json", "report.html"), _report, _nothing_back),
+    # (in bounded mode the join searches until it holds the grasps the rank will compare)
+    Stage("matches", ("candidates",), ("matches.parquet", "descent.parquet"), _matches, _matches_back),
+    Stage("cover", ("matches",), ("cover.parquet", "ranking.parquet"), _cover, _cover_back),
+    Stage("design", ("cover",), ("design.json", "design.parquet", "deflection.parquet", "design.glb", "design.step"),
+          _design, _design_back),
+    Stage("report", ("design",), ("run.json", "report.html"), _report, _nothing_back),
 )
 
 

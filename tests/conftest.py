@@ -27,7 +27,7 @@ def shared():
 
 @pytest.fixture(scope="session")
 def example_family(tmp_path_factory):
-    from pipeline import examples
+    from pipeline.mesh import examples
 
     folder = tmp_path_factory.mktemp("plates")
     examples.write_family(folder)
@@ -38,7 +38,8 @@ def example_family(tmp_path_factory):
 def plates_run(example_family, tmp_path_factory):
     """A complete run of the example family (default config, beta 2e4), shared by the
     tests that read a run folder (the SQL session, the report)."""
-    from pipeline import config, run
+    from pipeline import run
+    from pipeline.core import config
 
     out = tmp_path_factory.mktemp("plates_run")
     cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])

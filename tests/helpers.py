@@ -6,8 +6,13 @@ import math
 import numpy as np
 import pyarrow as pa
 
-from pipeline import cover, features, matches, physics, sql, store
-from pipeline.candidates import _feature_columns, bin_width
+from pipeline.core import sql, store
+from pipeline.core.geometry import position_errors
+from pipeline.core.rule import bin_width
+from pipeline.design import cover
+from pipeline.join import matches
+from pipeline.search import features
+from pipeline.search.candidates import feature_columns
 
 
 def rotation(rng):
@@ -73,7 +78,7 @@ def _position_ok(ok, grasps, keys, perms, g, pos_tol):
         return ok
     ref = grasps[keys[g]][0]
     moved = np.stack([grasps[keys[r]][0][perms[c]] for r, c in zip(rows, cols)])
-    err = physics.position_errors(np.broadcast_to(ref, moved.shape).copy(), moved).max(axis=1)
+    err = position_errors(np.broadcast_to(ref, moved.shape).copy(), moved).max(axis=1)
     out = ok.copy()
     out[rows[err > pos_tol], cols[err > pos_tol]] = False
     return out
@@ -131,7 +136,7 @@ def join_and_brute_force(family, rng, cfg, folder, q_decimals):
         q = np.sort(rng.uniform(0.5, 1.0, c).round(q_decimals))[::-1]
         vc, vv, vs, va = features.views(pts, nrm, order, sides, (1 + tol) / (1 - tol))
         cols = {"part": pa.array([name] * len(vc)), "candidate": vc, "view": vv, "q": q[vc]}
-        cols.update(_feature_columns(vs, va, h))
+        cols.update(feature_columns(vs, va, h))
         tables[name] = pa.table(cols)
         for i in range(c):
             grasps[(name, i)] = (pts[order[i]], nrm[order[i]], q[i])
@@ -285,7 +290,7 @@ def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
     got, want, con, stats, qs, views : as :func:`join_and_brute_force`, and the number of
     feature views written
     """
-    from pipeline import candidates
+    from pipeline.search import candidates
 
     tol = cfg["matches"]["distance_tolerance"]
     cos_cone = math.cos(math.atan(cfg["matches"]["friction"]))

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import ROOT
 from pipeline import open_run
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 def _readme_block():
@@ -27,7 +27,7 @@ def test_readme_examples_run_on_a_real_run(plates_run, capsys):
 
 @pytest.mark.parametrize("name", ["candidates", "features", "matches", "cover", "design", "boundary"])
 def test_frames_hold_the_same_rows_as_the_sql_views(plates_run, name):
-    from pipeline import session
+    from pipeline.output import session
 
     con, _ = session.connect(plates_run)
     want = con.execute(f"select count(*) from {name}").fetchone()[0]

@@ -7,7 +7,8 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from pipeline import config, features, quality, subsets
+from pipeline.core import config
+from pipeline.search import features, quality, subsets
 
 from helpers import best_common, family_n, join_and_brute_force_n, rotation
 
@@ -41,12 +42,12 @@ def test_window_is_exact_for_n_clamps(nc, measure):
     cfg = config.load(None, [f"candidates.clamps={nc}", f"quality.measure={measure}", f"quality.beta={beta}",
                              "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
                              "quality.sample_size=20000"])
-    windows, summary = quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
+    windows, window = quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
     values = {w.name: _all_values(w.points, nc, 20, 0.05, measure) for w in windows}
     v_max = max(v.max() for v, _ in values.values())
     v_hi = min(v.max() for v, _ in values.values())
-    assert summary.v_max == pytest.approx(v_max, rel=1e-12)
-    assert summary.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
+    assert window.v_max == pytest.approx(v_max, rel=1e-12)
+    assert window.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
     thresholds = []
     for w in windows:
         v, idx = values[w.name]
@@ -57,11 +58,11 @@ def test_window_is_exact_for_n_clamps(nc, measure):
         assert w.v_min_part == pytest.approx(thr, rel=1e-12)
         thresholds.append(thr)
         # the window's grasps are exactly numpy's subsets in [threshold, v_hi]
-        keep = quality.in_window(w.values, summary, w.name)
+        keep = quality.in_window(w.values, window, w.name)
         got = {tuple(sorted(s)) for s in w.subsets[keep].tolist()}
-        want = {tuple(s) for s in idx[(v >= summary.v_min * (1 - 1e-12)) & (v <= v_hi * (1 + 1e-10))].tolist()}
+        want = {tuple(s) for s in idx[(v >= window.v_min * (1 - 1e-12)) & (v <= v_hi * (1 + 1e-10))].tolist()}
         assert got == want, w.name
-    assert summary.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+    assert window.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
 
 
 def test_kernel_passes_agree_with_numpy_on_every_subset():
@@ -175,7 +176,7 @@ def test_full_join_equals_brute_force_for_n_clamps(tmp_path, nc):
     assert views < 360 * math.factorial(nc) / 6, views        # far from all n! relabellings
 
 
-def test_cover_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_path):
+def test_bounded_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_path):
     rng = np.random.default_rng(31)
     fam = family_n(rng, 4, per_part=200)
     got, want, _, stats, qs, _ = join_and_brute_force_n(fam, rng, _cfg(4), tmp_path, q_decimals=2)
@@ -185,7 +186,7 @@ def test_cover_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_pat
 
 def _corner_of(p):
     """Which corner square of the example plates a point (plate frame) lies in, or None."""
-    from pipeline import examples as ex
+    from pipeline.mesh import examples as ex
 
     c = ex.CORNER
     sx = 0 if p[0] < c else 1 if p[0] > ex.WIDTH - c else None
@@ -198,7 +199,8 @@ def corner_runs(tmp_path_factory):
     """The planted 4-corner family run with 4 clamps, as made and with one part rotated."""
     import json
 
-    from pipeline import examples, run
+    from pipeline import run
+    from pipeline.mesh import examples
 
     tilt = rotation(np.random.default_rng(8))
     moved = np.eye(4)
@@ -242,7 +244,7 @@ def test_four_clamp_design_table_has_a_row_per_clamp(corner_runs):
 
 @pytest.mark.parametrize("value", ["2", "7"])
 def test_a_clamp_count_out_of_range_names_the_key_and_the_range(value):
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
 
     with pytest.raises(InputError, match=r"candidates.clamps = .*from 3 to 6"):
         config.load(None, [f"candidates.clamps={value}"])

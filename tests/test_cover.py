@@ -1,7 +1,7 @@
 """The cover is minimum and correct, against brute force on random part sets."""
 import numpy as np
 
-from pipeline import cover
+from pipeline.design import cover
 
 from helpers import check_cover
 

@@ -12,7 +12,11 @@ import pyarrow.parquet as pq
 import pytest
 import trimesh
 
-from pipeline import config, descent, examples, kernels, quality, run
+from pipeline import run
+from pipeline.core import config
+from pipeline.join import descent
+from pipeline.mesh import examples
+from pipeline.search import cells, quality, triples
 
 ROOT = run.Path(__file__).resolve().parent.parent
 BASE = ["quality.beta=20000"]
@@ -37,7 +41,7 @@ def descended(flange_family, tmp_path_factory):
 
 
 def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
-    result = _run(flange_family, tmp_path / "r", ["quality.descent=false"])
+    result = _run(flange_family, tmp_path / "r", ["descent.enabled=false"])
     assert not result["common"] and result["grasps"] >= 2
     # the small part keeps a handful of candidates, all with a clamp on the flange
     assert result["candidates"]["small_flange"] < 10
@@ -83,10 +87,10 @@ def test_the_descent_is_recorded(descended):
 def test_levels_split_or_whole_give_the_same_design(flange_family, tmp_path):
     """Small levels (several) and one level over the same Q range of the leader: the same
     candidates, so the same best common grasp."""
-    split = _run(flange_family, tmp_path / "split", ["quality.descent_beta=40000", "matches.mode=full"])
+    split = _run(flange_family, tmp_path / "split", ["descent.beta=40000", "matches.mode=full"])
     assert len(split["descent"]["levels"]) >= 3
     floor = float(np.nextafter(split["descent"]["lowest_q"] / split["window"]["q_max"], 0.0))
-    whole = ["quality.descent_beta=2000000", f"quality.q_floor={floor!r}"]
+    whole = ["descent.beta=2000000", f"descent.q_floor={floor!r}"]
     one = _run(flange_family, tmp_path / "one", whole + ["matches.mode=full"])
     assert len(one["descent"]["levels"]) == 1
     assert one["descent"]["lowest_q"] == split["descent"]["lowest_q"]
@@ -124,7 +128,7 @@ def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
     # one face of the corner holds grasps of up to 4/6 of its best: above 0.75 of Q_max
     # every grasp spans two or three faces, which no flat plate matches
     proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(tmp_path / "r"),
-                           "--set", "quality.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20"],
+                           "--set", "descent.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20"],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "none common down to the floor" in proc.stdout
@@ -135,9 +139,9 @@ def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
 
 
 def test_a_spent_time_budget_says_so(flange_family, tmp_path):
-    result = _run(flange_family, tmp_path / "r", ["quality.descent_seconds=0"])
+    result = _run(flange_family, tmp_path / "r", ["descent.seconds=0"])
     assert result["descent"]["stopped"] == "time budget" and not result["common"]
-    assert any("quality.descent_seconds = 0" in w and "raise it to look further" in w for w in result["warnings"])
+    assert any("descent.seconds = 0" in w and "raise it to look further" in w for w in result["warnings"])
 
 
 # --- the compatible pass -------------------------------------------------------------
@@ -147,21 +151,21 @@ def _brute_best(points, normals, keys, u, v_hi, per_slot, spacing, height):
     the per_slot highest per cell and polar class, straight from numpy."""
     slots = {}
     for i, j, k in itertools.combinations(range(len(points)), 3):
-        v = kernels.sample_pass(points, np.array([[i, j, k]]), spacing, height, 1)[0]
+        v = triples.sample_pass(points, np.array([[i, j, k]]), spacing, height, 1)[0]
         if v < 0 or v > v_hi:
             continue
         p = points[[i, j, k]]
         s = np.sort([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
         b = np.floor(np.log(s) / u).astype(np.int64)
-        key = kernels.cell_key(b[0], b[1], b[2])
+        key = cells.cell_key(b[0], b[1], b[2])
         at = np.searchsorted(keys, key)
         if at >= len(keys) or keys[at] != key:
             continue
         e = np.cross(p[1] - p[0], p[2] - p[0])
         e /= np.linalg.norm(e)
         polar = np.degrees(np.arccos(np.minimum(np.abs(normals[[i, j, k]] @ e), 1.0)))
-        cls = np.sort(np.minimum((polar // kernels.POLAR_BIN).astype(int), 2))
-        slot = (at, kernels.POLAR_CODE[cls[0] * 9 + cls[1] * 3 + cls[2]])
+        cls = np.sort(np.minimum((polar // cells.POLAR_BIN).astype(int), 2))
+        slot = (at, cells.POLAR_CODE[cls[0] * 9 + cls[1] * 3 + cls[2]])
         slots.setdefault(slot, []).append(v)
     return {s: sorted(v, reverse=True)[:per_slot] for s, v in slots.items()}
 
@@ -177,17 +181,17 @@ def test_compatible_best_equals_brute_force():
     sides = np.sort(np.stack([np.linalg.norm(leader[:, 1] - leader[:, 2], axis=1),
                               np.linalg.norm(leader[:, 0] - leader[:, 2], axis=1),
                               np.linalg.norm(leader[:, 0] - leader[:, 1], axis=1)], axis=1), axis=1)
-    keys = descent.cells(sides, 0.05, u)
-    lo, hi = descent.side_range(keys, u)
+    keys = cells.reached(sides, 0.05, u)
+    lo, hi = cells.side_range(keys, u)
     for per_slot in (1, 3):
-        values, triples, found = kernels.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u,
-                                                         *kernels.cell_table(keys), kernels.POLAR_CODE, per_slot, 4)
+        values, kept, found = cells.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u,
+                                                    *cells.cell_table(keys), cells.POLAR_CODE, per_slot, 4)
         got = {}
         v = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
         for slot in range(v.shape[0]):
             best = sorted(v[slot][np.isfinite(v[slot])], reverse=True)[:per_slot]
             if best:
-                got[(slot // kernels.POLAR_CODES, slot % kernels.POLAR_CODES)] = best
+                got[(slot // cells.POLAR_CODES, slot % cells.POLAR_CODES)] = best
         want = _brute_best(points, normals, keys, u, 1e9, per_slot, 5.0, 0.05)
         assert got.keys() == want.keys()
         for s in want:
@@ -205,10 +209,10 @@ def test_a_match_lies_in_the_cells_of_its_reference():
         ref = np.sort(rng.uniform(20, 500, 3))
         other = ref * (1 + rng.uniform(-tol, tol, 3) * (1 - 1e-12))
         other = other[rng.permutation(3)]      # any labelling
-        keys = descent.cells(ref[None, :], tol, u)
+        keys = cells.reached(ref[None, :], tol, u)
         s = np.sort(other)
         b = np.floor(np.log(s) / u).astype(np.int64)
-        assert kernels.cell_key(b[0], b[1], b[2]) in set(keys.tolist())
+        assert cells.cell_key(b[0], b[1], b[2]) in set(keys.tolist())
 
 
 def test_a_descent_killed_mid_level_is_picked_up(descended, flange_family, tmp_path):

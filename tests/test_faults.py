@@ -11,7 +11,8 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import config, run
+from pipeline import run
+from pipeline.core import config
 
 ROOT = run.Path(__file__).resolve().parent.parent
 FAST = ["--set", "quality.beta=20000"]

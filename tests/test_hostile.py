@@ -7,7 +7,9 @@ import shutil
 
 import pyarrow.parquet as pq
 
-from pipeline import cli, parts, session
+from pipeline import cli
+from pipeline.mesh import parts
+from pipeline.output import session
 
 NAMES = ["x'); drop table candidates; --", "-rf plate", "ünï cödé plate", "..dots..plate"]
 
@@ -131,7 +133,7 @@ def test_a_zero_area_sliver_makes_no_inner_boundary(tmp_path):
     sliver is in the mesh (counted) but not in the band."""
     import numpy as np
 
-    from pipeline import boundary
+    from pipeline.mesh import boundary
 
     n = 11
     verts = [(10.0 * i, 10.0 * j, 0.0) for j in range(n) for i in range(n)]

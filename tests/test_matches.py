@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from pipeline import config
+from pipeline.core import config
 
 from helpers import best_common, family, join_and_brute_force
 
@@ -52,11 +52,11 @@ def test_full_join_with_the_cores_best_failing_the_axis_test(tmp_path):
 
 
 @pytest.mark.parametrize("flat", [False, True])
-def test_cover_mode_finds_the_same_best_common_grasp(tmp_path, flat):
+def test_bounded_mode_finds_the_same_best_common_grasp(tmp_path, flat):
     rng = np.random.default_rng(3)
     fam = family(rng, per_part=900, flat=flat)
     got, want, _, stats, qs = join_and_brute_force(fam, rng, _cfg(), tmp_path, q_decimals=2)
-    assert stats["mode"] == "cover" and stats["searched"] == "contenders"
+    assert stats["mode"] == "bounded" and stats["searched"] == "contenders"
     assert best_common(want, qs, list(fam)) is not None
     assert best_common(got, qs, list(fam)) == best_common(want, qs, list(fam))
     # what it did search it searched exactly, and it searched far less than everything
@@ -64,7 +64,7 @@ def test_cover_mode_finds_the_same_best_common_grasp(tmp_path, flat):
     assert len(got) < len(want) / 4
 
 
-def test_cover_mode_without_a_common_grasp_searches_everything(tmp_path):
+def test_bounded_mode_without_a_common_grasp_searches_everything(tmp_path):
     rng = np.random.default_rng(2)
     fam = family(rng, n_parts=3, per_part=40)
     fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])      # seven times larger: no match anywhere
@@ -74,7 +74,7 @@ def test_cover_mode_without_a_common_grasp_searches_everything(tmp_path):
     _assert_equal(got, want)
 
 
-@pytest.mark.parametrize("mode", ["full", "cover"])
+@pytest.mark.parametrize("mode", ["full", "bounded"])
 def test_join_with_a_position_tolerance_equals_brute_force(tmp_path, mode):
     def run(folder, *more):
         folder.mkdir()
@@ -96,11 +96,12 @@ def test_join_with_a_position_tolerance_equals_brute_force(tmp_path, mode):
 @pytest.mark.parametrize("flat,ranges", [(False, 3), (True, 8)])
 def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
     """The join split as on a Ray cluster: each range of the references' first side bin
-    (pipeline.cluster.JoinRange, here in this process) searches its own references against
+    (pipeline.join.split.JoinRange, here in this process) searches its own references against
     the members they can reach; the union of the ranges is the whole join, row for row."""
     import pyarrow.parquet as pq
 
-    from pipeline import cluster, matches, sql, store
+    from pipeline.core import sql, store
+    from pipeline.join import matches, split
 
     rng = np.random.default_rng(13)
     cfg = _cfg("matches.mode=full")
@@ -112,7 +113,7 @@ def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
     sql.view_parquet(driver, "features", glob)
     driver.execute("create view candidates as select * from features where view = 0").fetchall()
     sql.script(driver, "match/00_macros")
-    p = matches._params(cfg)
+    p = matches.params(cfg)
     sql.materialise(driver, "range_refs", "match/range_refs", {"tol": p["tol"], "u": p["u"]})
     bins = driver.execute(sql.text("match/ranges"), {"ranges": ranges}).fetchall()
     assert len(bins) == ranges
@@ -122,7 +123,7 @@ def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
         todo = driver.sql("select part, candidate from range_refs where from_0 between $lo and $hi",
                           params={"lo": lo, "hi": hi}).to_arrow_table()
         assert todo.num_rows == n
-        piece = cluster.JoinRange(glob, cfg, (lo, hi), str(tmp_path / f"spill-{k}"), True)
+        piece = split.JoinRange(glob, cfg, (lo, hi), str(tmp_path / f"spill-{k}"), True)
         found, _ = piece.search(todo, 3, "one range")
         rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, tmp_path / f"m{k}.parquet")).to_pylist()]
     assert sum(b[3] for b in bins) == driver.execute("select count(*) from range_refs").fetchall()[0][0]

@@ -6,7 +6,9 @@ import sys
 
 import pyarrow.parquet as pq
 
-from pipeline import config, examples, run
+from pipeline import run
+from pipeline.core import config
+from pipeline.mesh import examples
 
 ROOT = run.Path(__file__).resolve().parent.parent
 FAST = ["--set", "quality.beta=20000"]

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import config, parts, physics
+from pipeline.core import config
+from pipeline.design import physics
+from pipeline.mesh import parts
 
 from helpers import rotation
 
@@ -267,10 +269,11 @@ def test_rank_by_sag_without_a_common_grasp_keeps_the_minimum_cover(tmp_path):
 
     import pyarrow.parquet as pq
 
-    from pipeline import examples, run
+    from pipeline import run
+    from pipeline.mesh import examples
 
     examples.write_flange_family(tmp_path / "parts")
-    sets = ["quality.descent=false", "quality.beta=20000"]
+    sets = ["descent.enabled=false", "quality.beta=20000"]
     by_q = run.run(tmp_path / "parts", tmp_path / "q", config.load(None, sets), log=lambda m: None)
     res = run.run(tmp_path / "parts", tmp_path / "sag", config.load(None, sets + ["cover.rank=sag",
                                                                                   "cover.physics_top=30"]),

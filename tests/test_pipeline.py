@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import cli, config, examples, run
+from pipeline import cli, run
+from pipeline.core import config
+from pipeline.mesh import examples
 
 FAST = ["quality.beta=20000"]
 

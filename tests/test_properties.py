@@ -3,7 +3,8 @@ import numpy as np
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from pipeline import config, features
+from pipeline.core import config
+from pipeline.search import features
 
 from helpers import check_cover, family, join_and_brute_force
 

@@ -4,7 +4,8 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from pipeline import config, quality
+from pipeline.core import config
+from pipeline.search import quality
 
 
 def _all_values(points, spacing, height, measure):
@@ -31,12 +32,12 @@ def test_window_is_exact(measure):
     cfg = config.load(None, [f"quality.measure={measure}", f"quality.beta={beta}",
                              "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
                              "quality.sample_size=20000"])
-    windows, summary = quality.window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
+    windows, window = quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
     values = {w.name: _all_values(w.points, 20, 0.05, measure) for w in windows}
     v_max = max(v.max() for v in values.values())
     v_hi = min(v.max() for v in values.values())
-    assert summary.v_max == pytest.approx(v_max, rel=1e-12)
-    assert summary.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
+    assert window.v_max == pytest.approx(v_max, rel=1e-12)
+    assert window.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
     thresholds = []
     for w in windows:
         v = np.sort(values[w.name][values[w.name] <= v_hi])[::-1]
@@ -47,22 +48,22 @@ def test_window_is_exact(measure):
         assert w.v_min_part == pytest.approx(thr, rel=1e-12)
         assert (v >= w.v_min_part).sum() <= beta
         thresholds.append(thr)
-    assert summary.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
-    table = quality.window_table(windows, summary)
+    assert window.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+    table = quality.windows_table(windows, window)
     for name, count in zip(table["part"], table["candidates"]):
         v = values[name]
         assert count == ((v >= max(thresholds)) & (v <= v_hi)).sum()
 
 
 def test_histogram_in_chunks_reports_progress_and_counts_the_same():
-    from pipeline import kernels, quality
+    from pipeline.search import quality, triples
 
     rng = np.random.default_rng(3)
     pts = rng.uniform(0, 300, size=(120, 3))
     pts = pts[np.argsort(pts[:, 0])]
-    whole = kernels.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64, chunks=1)
+    whole = triples.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64, chunks=1)
     calls, lines = [], []
-    chunked = kernels.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64,
+    chunked = triples.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64,
                                      progress=lambda d, n: calls.append((d, n)), chunks=7)
     assert np.array_equal(whole, chunked) and whole.sum() > 0
     assert len(calls) == 7 and calls[-1] == (120, 120)
@@ -78,15 +79,17 @@ def test_exact_kernels_are_not_compiled_to_assume_away_inf_or_nan():
     compiled with fastmath's nnan / ninf (``fastmath=True`` turns both on)."""
     from numba.core.registry import CPUDispatcher
 
-    from pipeline import kernels
+    from pipeline.search import cells, measure, subsets, triples
 
     checked = 0
-    for name, f in vars(kernels).items():
-        if isinstance(f, CPUDispatcher):
-            flags = f.targetoptions.get("fastmath", False)
-            assert flags is not True, f"kernels.{name}: fastmath=True implies nnan and ninf"
-            assert not {"nnan", "ninf", "fast"} & set(flags or ()), f"kernels.{name}: {sorted(flags)}"
-            checked += 1
+    for module in (measure, triples, subsets, cells):
+        for name, f in vars(module).items():
+            if isinstance(f, CPUDispatcher):
+                flags = f.targetoptions.get("fastmath", False)
+                where = f"{module.__name__}.{name}"
+                assert flags is not True, f"{where}: fastmath=True implies nnan and ninf"
+                assert not {"nnan", "ninf", "fast"} & set(flags or ()), f"{where}: {sorted(flags)}"
+                checked += 1
     assert checked >= 10
 
 
@@ -106,7 +109,8 @@ def test_ties_larger_than_beta_keep_the_tied_set(tmp_path):
     get their common grasp."""
     import json
 
-    from pipeline import config, run
+    from pipeline import run
+    from pipeline.core import config
 
     family = tmp_path / "fans"
     family.mkdir()

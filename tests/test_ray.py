@@ -15,8 +15,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import examples
-from pipeline.cluster import LocalCluster, free_port
+from pipeline.mesh import examples
+from local_cluster import LocalCluster, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ["--config", str(ROOT / "configs" / "default.toml")]
@@ -65,7 +65,7 @@ def _design(out):
 def _same_run(a, b):
     """Two run folders hold the same results: every Parquet table row for row (timings
     aside), each part's candidates and feature views, and the design."""
-    for rel in ("parts.parquet", "quality/window.parquet", "quality/histogram.parquet", "matches.parquet",
+    for rel in ("parts.parquet", "quality/windows.parquet", "quality/histogram.parquet", "matches.parquet",
                 "descent.parquet", "cover.parquet", "design.parquet", "deflection.parquet"):
         assert _rows(a / rel) == _rows(b / rel), rel
     for stage in ("boundary", "candidates", "features"):

@@ -6,8 +6,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import boundary, config, examples, parts, run
-from pipeline.errors import InputError
+from pipeline import run
+from pipeline.core import config
+from pipeline.mesh import boundary, examples, parts
+from pipeline.core.errors import InputError
 
 ROOT = run.Path(__file__).resolve().parent.parent
 
@@ -77,7 +79,7 @@ def test_shells_mixed_family(shared, tmp_path):
     folder = shared / "real" / "shells"
     # the paper's single window: the coarse hood's own window serves it (the descent below
     # the window finds one grasp for all five, bench/bench_descent.py)
-    result, _ = _run(folder, tmp_path / "r", ["quality.descent=false"])
+    result, _ = _run(folder, tmp_path / "r", ["descent.enabled=false"])
     names = [f.stem for f in sorted(folder.iterdir())]
     doc = _check_design(tmp_path / "r", result, names)
     # the coarse hood has no triple in the family window: it gets its own

@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from pipeline import examples
+from pipeline.mesh import examples
 
 
 

@@ -8,7 +8,8 @@ import shutil
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import config, run
+from pipeline import run
+from pipeline.core import config
 
 BASE = ["quality.beta=5000"]
 # another valid value for every key of the stages that cache (a new key must be added)
@@ -20,12 +21,12 @@ OTHER = {
     "quality.histogram_bins": 4096,
     "quality.sample_size": 200000,
     "quality.seed": 1,
-    "quality.descent": False,
-    "quality.q_floor": 0.6,
-    "quality.descent_beta": 1000,
-    "quality.descent_per_cell": 2,
-    "quality.descent_seconds": 100.0,
-    "quality.descent_candidates": 1000,
+    "descent.enabled": False,
+    "descent.q_floor": 0.6,
+    "descent.beta": 1000,
+    "descent.per_cell": 2,
+    "descent.seconds": 100.0,
+    "descent.candidates": 1000,
     "candidates.clamps": 4,
     "candidates.min_clamp_spacing": 60.0,
     "candidates.min_height_ratio": 0.1,
@@ -47,10 +48,10 @@ OTHER = {
     "physics.density_kg_m3": 2700.0,
     "physics.thickness_mm": 1.5,
 }
-KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches", "cover", "physics")
+KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches", "descent", "cover", "physics")
         for k in config.DEFAULTS[s]]
 # every table a stage after parts writes, with the columns that order its rows
-TABLES = {"boundary": ["part", "face"], "quality/window.parquet": ["part"],
+TABLES = {"boundary": ["part", "face"], "quality/windows.parquet": ["part"],
           "candidates": ["part", "candidate"], "matches.parquet": ["part", "candidate", "match_part"],
           "cover.parquet": ["part", "candidate"], "ranking.parquet": ["part", "candidate"],
           "design.parquet": ["grasp", "part", "clamp"], "deflection.parquet": ["grasp", "part", "x", "y", "z"]}

@@ -4,8 +4,9 @@ import subprocess
 
 import pytest
 
-from pipeline import run, session
-from pipeline.errors import InputError
+from pipeline import run
+from pipeline.output import session
+from pipeline.core.errors import InputError
 
 ROOT = run.Path(__file__).resolve().parent.parent
 

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import boundary, config, geometry, parts, sheet
-from pipeline.errors import InputError
+from pipeline.core import config, geometry
+from pipeline.mesh import boundary, parts, sheet
+from pipeline.core.errors import InputError
 
 CFG = config.load(None)
 
@@ -46,8 +47,8 @@ def test_thin_solid_boundary_loops_are_the_rims(shared):
     faces = sheet.orient(vertices, faces)
     t = sheet.thickness(vertices, faces)
     skin, _ = sheet.skin_mask(vertices, faces, t, surface)
-    edge_id, _ = sheet.edges(faces)
-    rims, _ = sheet._components(faces, edge_id, ~skin)
+    edge_id, _ = geometry.edges(faces)
+    rims, _ = sheet.components(faces, edge_id, ~skin)
     p = parts.load(path, CFG)
     loops = sheet.boundary_loops(p.faces)
     assert loops >= 2, "the lidar support has holes: more than its outer loop"
@@ -60,7 +61,7 @@ def test_step_faces_sharing_an_edge_are_stitched(shared):
     vertices, faces, surface, _ = parts.cad.mesh(path, CFG)
     assert len(np.unique(surface)) == 2
     p = parts.load(path, CFG)
-    edge_id, count = sheet.edges(p.faces)
+    edge_id, count = geometry.edges(p.faces)
     # edges whose two sides lie on different CAD faces: the bend line
     owner = np.repeat(surface, 3)
     eid = edge_id.reshape(-1)
@@ -93,7 +94,7 @@ def test_non_manifold_shell_loads(shared):
     # SOURCES.md: 168 T-junction edges; they count as interior, not as boundary
     p = parts.load(shared / "real" / "shells" / "03_ncac_taurus_wheel_rim_shell.ply", CFG)
     assert p.topology["t_junction_edges"] == 168
-    edge_id, count = sheet.edges(p.faces)
+    edge_id, count = geometry.edges(p.faces)
     t_junction = np.isin(edge_id, np.flatnonzero(count >= 3)).any(axis=1)
     layer = boundary.layers(p.faces, 1)
     only_t = t_junction & ~np.isin(edge_id, np.flatnonzero(count == 1)).any(axis=1)

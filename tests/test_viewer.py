@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from pipeline import viewer
+from pipeline.output import viewer
 
 from test_report import _chromium
 
@@ -40,7 +40,7 @@ def test_the_page_can_load_nothing_from_outside(plates_run):
 
 
 def test_the_view_holds_every_part_placed_in_the_gripper_frame(plates_run):
-    from pipeline import examples, parts
+    from pipeline.mesh import examples, parts
 
     doc = json.loads((plates_run / "design.json").read_text())
     page = (plates_run / "report.html").read_text()
@@ -76,7 +76,8 @@ def test_the_vendored_three_js_is_the_pinned_release():
 
 
 def test_the_doors4_page_stays_under_10_mb(shared, tmp_path):
-    from pipeline import config, run
+    from pipeline import run
+    from pipeline.core import config
 
     cfg = config.load(None, ["quality.beta=20000"])
     run.run(shared / "parts" / "doors4", tmp_path / "r", cfg, log=lambda m: None)

@@ -1,0 +1,123 @@
+"""Triangle-mesh geometry shared by every stage: per-face centroids, normals and areas,
+the sides and edges of a mesh, its boundary edges, collapsed and zero-area triangles,
+and the best rigid alignment of two labelled point sets (Kabsch).
+
+Meshes are ``vertices : (v, 3) float64`` and ``faces : (f, 3) int64``.
+"""
+import numpy as np
+
+SIDES = [0, 1, 1, 2, 2, 0]   # corner pairs of sides 0, 1, 2 (side k joins corners k and k+1)
+SLIVER_AREA = 1e-12          # a triangle with area <= this x (the mesh size)^2 has none
+
+
+def face_geometry(vertices, faces):
+    """Centroids, unit normals and areas.
+
+    Returns
+    -------
+    centroids : (f, 3) float64
+    normals : (f, 3) float64
+        Unit normals; zero rows for zero-area triangles.
+    areas : (f,) float64
+    """
+    tri = vertices[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
+    return tri.mean(axis=1), normals, norm / 2.0
+
+
+def side_pairs(faces):
+    """The two corners of every triangle side.
+
+    Returns
+    -------
+    (f, 3, 2) int64
+        ``[t, k]`` holds the vertices of side ``k`` of triangle ``t``, in the face's order.
+    """
+    return faces[:, SIDES].reshape(-1, 3, 2)
+
+
+def edges(faces):
+    """Undirected edges of a mesh.
+
+    Returns
+    -------
+    edge_id : (f, 3) int64
+        Edge of each triangle side (side k joins corners k and k+1); edges are numbered
+        in ascending order of their (smaller, larger) vertex pair.
+    count : (e,) int64
+        Triangles using each edge: 1 a boundary edge, 2 an interior one, 3 or more a
+        T-junction of a non-manifold mesh.
+    """
+    key = np.sort(side_pairs(faces), axis=2).reshape(-1, 2)
+    _, edge_id, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return edge_id.reshape(-1, 3), count
+
+
+def boundary_edges(faces):
+    """The edges used by one triangle only.
+
+    Returns
+    -------
+    (b, 2) int64
+        Their two vertices, as the triangle runs the side, in edge-id order (:func:`edges`).
+    """
+    edge_id, count = edges(faces)
+    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
+    return side_pairs(faces).reshape(-1, 2)[first][count == 1]
+
+
+def collapsed(faces):
+    """Triangles with a repeated corner (at most one real edge).
+
+    Returns
+    -------
+    (f,) bool
+    """
+    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+
+
+def slivers(vertices, faces):
+    """Triangles with (numerically) no area: ``area <= SLIVER_AREA x size^2``, ``size``
+    the mesh's largest extent. With three distinct corners that is a collinear sliver,
+    the usual T-vertex fix-up of CAD-exported meshes.
+
+    Returns
+    -------
+    (f,) bool
+    """
+    size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 1.0
+    return face_geometry(vertices, faces)[2] <= SLIVER_AREA * (size or 1.0) ** 2
+
+
+def position_errors(gripper, part):
+    """Per grasp and contact, the distance between the gripper's contact and the part's
+    after the best rigid motion of the part's contacts onto the gripper's.
+
+    The best rigid motion is Kabsch's: the SVD ``u s vt`` of the centred cross-covariance,
+    ``r = vt^T diag(1, 1, d) u^T`` with ``d = sign det(vt^T u^T)`` (a proper rotation).
+
+    Parameters
+    ----------
+    gripper, part : (g, n, 3) float
+        Labelled contacts of ``g`` grasps (any frames).
+
+    Returns
+    -------
+    (g, n) float64
+    """
+    gc, pc = gripper.mean(axis=1, keepdims=True), part.mean(axis=1, keepdims=True)
+    a, b = part - pc, gripper - gc
+    u, _, vt = np.linalg.svd(np.einsum("gni,gnj->gij", a, b))
+    d = np.sign(np.linalg.det(np.einsum("gji,gkj->gik", vt, u)))
+    d[d == 0] = 1.0
+    fix = np.ones((len(a), 3))
+    fix[:, 2] = d
+    r = np.einsum("gji,gj,gkj->gik", vt, fix, u)          # vt^T diag(fix) u^T
+    return np.linalg.norm(np.einsum("gij,gnj->gni", r, a) - b, axis=2)
+
+
+def position_error(gripper, part):
+    """:func:`position_errors` of one grasp: ``gripper, part (n, 3)`` -> ``(n,)``."""
+    return position_errors(np.asarray(gripper, float)[None], np.asarray(part, float)[None])[0]

@@ -1,0 +1,71 @@
+"""Run the SQL files in ``sql/`` with DuckDB: inputs are registered as views by the
+Python layer, values are bound as parameters, never formatted into the SQL text."""
+from pathlib import Path
+
+import duckdb
+
+SQL_DIR = Path(__file__).resolve().parents[2] / "sql"
+
+
+def text(name):
+    """The text of ``sql/<name>.sql`` (``name`` may name a sub-folder: ``match/1_members``)."""
+    return (SQL_DIR / f"{name}.sql").read_text()
+
+
+def script(con, name):
+    """Execute every statement of ``sql/<name>.sql`` (macro definitions)."""
+    for statement in text(name).split(";"):
+        body = "\n".join(line for line in statement.splitlines() if not line.strip().startswith("--"))
+        if body.strip():
+            con.execute(body).fetchall()
+
+
+def connect(threads=None, memory_gib=None, spill_dir=None):
+    """An in-memory DuckDB connection.
+
+    Parameters
+    ----------
+    threads : int, optional
+    memory_gib : float, optional
+        DuckDB's memory limit; past it, joins and sorts spill to ``spill_dir``.
+    spill_dir : path, optional
+        Where DuckDB spills (default: its own choice, ``.tmp`` in the working folder).
+    """
+    con = duckdb.connect()
+    if threads:
+        con.execute(f"set threads = {int(threads)}")
+    con.execute("set preserve_insertion_order = false")
+    if memory_gib:
+        con.execute(f"set memory_limit = '{int(float(memory_gib) * 1024)}MiB'")
+    if spill_dir:
+        Path(spill_dir).mkdir(parents=True, exist_ok=True)
+        con.execute("set temp_directory = $1", [str(spill_dir)])
+    return con
+
+
+FURTHER = (("further_dist", "double[]"), ("further_chirality", "tinyint[]"),
+           ("further_polar", "double[]"), ("further_azimuth", "double[]"), ("further_height", "double[]"))
+
+
+def view_parquet(con, name, path_glob):
+    """Register a Parquet file or glob as view ``name`` (the path is bound, not formatted)."""
+    rel = con.read_parquet(path_glob, hive_partitioning=False)
+    rel.create_view(name, replace=True)
+    return rel
+
+
+def view_features(con, path_glob):
+    """The features table as view ``features``; a 3-clamp run's files have no further
+    contacts, so the view gives them null list columns (see :mod:`pipeline.features`)."""
+    rel = con.read_parquet(path_glob, hive_partitioning=False)
+    missing = [f"cast(null as {kind}) as {col}" for col, kind in FURTHER if col not in rel.columns]
+    if missing:
+        rel = rel.project(", ".join(["*"] + missing))
+    rel.create_view("features", replace=True)
+    return rel
+
+
+def materialise(con, table, name, params=None):
+    """``create or replace temp table <table>`` from ``sql/<name>.sql``; returns its row count."""
+    con.execute(f'create or replace temp table "{table}" as ' + text(name), params or {}).fetchall()
+    return con.execute(f'select count(*) from "{table}"').fetchall()[0][0]

@@ -1,0 +1,323 @@
+"""Stage 7, design: the end-effector (contacts and clamp axes in the gripper frame), the
+placement of every part it serves, and their re-verification from the part meshes.
+
+The gripper frame is the grasp frame of the reference grasp (see
+:mod:`pipeline.search.features`). A part's placement maps its matched grasp's frame onto it:
+``transform`` takes part coordinates to gripper coordinates. Verification reloads each
+mesh and checks, for every placement: the faces exist and each point is that face's
+centroid (on the surface), the transform is rigid, every contact-to-contact distance is
+within tolerance of the gripper's, every clamp axis lies in the friction cone, and (with
+``matches.position_tolerance_mm``) every contact is within that of the gripper's after the
+best rigid alignment.
+
+Per clamp the design also gives its approach direction on every part (how it slides
+onto the sheet edge) and whether it needs a rotary degree of freedom (:func:`approaches`).
+"""
+import math
+
+import numpy as np
+
+import pyarrow as pa
+
+from ..core import rule
+from ..core.errors import VerificationError
+from ..core.geometry import boundary_edges, face_geometry, position_error
+from ..mesh import parts
+from ..search import features
+from . import physics
+
+ROTARY_DEG = 30.0   # a clamp whose approach directions spread more needs a rotary DoF
+
+
+def _axis_angle_deg(a, b):
+    c = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(min(1.0, c)))
+
+
+def _pair_distances(p):
+    """Every contact-to-contact distance of labelled contacts ``p (n, 3)``, in the order of
+    :func:`pipeline.search.features.pairs`."""
+    ij = features.pairs(len(p))
+    return np.linalg.norm(p[ij[:, 0]] - p[ij[:, 1]], axis=1)
+
+
+def clamp_distance_error(errors, k, n):
+    """The signed relative error of largest magnitude among clamp ``k``'s distances to the
+    other ``n - 1`` clamps (``errors``: one per pair, :func:`pipeline.search.features.pairs` order)."""
+    ij = features.pairs(n)
+    mine = [e for e, (a, b) in zip(errors, ij) if k in (a, b)]
+    return max(mine, key=abs)
+
+
+def placement(mesh_part, faces):
+    """Labelled contacts of a part: points and normals of ``faces`` and the part->grasp transform."""
+    centroids, normals, _ = face_geometry(mesh_part.vertices, mesh_part.faces[faces])
+    rot, origin = features.frame(centroids)
+    transform = np.eye(4)
+    transform[:3, :3] = rot
+    transform[:3, 3] = -rot @ origin
+    return centroids, normals, transform
+
+
+def approach_directions(part, points, normals):
+    """Outward in-plane direction from each contact to its nearest boundary edge.
+
+    Parameters
+    ----------
+    part : pipeline.mesh.parts.Part
+    points, normals : (n, 3) float64
+        Contacts and unit normals, part frame.
+
+    Returns
+    -------
+    (n, 3) float64
+        Unit directions (zero rows when the part has no boundary).
+    """
+    ends = boundary_edges(part.faces)
+    out = np.zeros((len(points), 3))
+    if len(ends) == 0:
+        return out
+    a, b = part.vertices[ends[:, 0]], part.vertices[ends[:, 1]]
+    ab = b - a
+    for k, (p, n) in enumerate(zip(points, normals)):
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        near = a + t[:, None] * ab
+        d = near[np.argmin(np.linalg.norm(near - p, axis=1))] - p
+        d = d - np.dot(d, n) * n                                   # in the sheet's plane
+        if np.linalg.norm(d) > 1e-12:
+            out[k] = d / np.linalg.norm(d)
+    return out
+
+
+def _angle(u, v):
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(np.dot(u, v))))))
+
+
+def approaches(grasp, loaded):
+    """Approach directions of a grasp's clamps, set into the grasp (gripper frame).
+
+    Per placement ``approach`` (n, 3): the way each clamp slides onto the sheet edge on
+    that part, the outward in-plane normal of the boundary edge nearest the contact; per
+    grasp ``approach_spread_deg`` (n): the largest angle between a clamp's approach
+    directions over the parts, and ``rotary_dof`` (n): whether that spread exceeds
+    ``ROTARY_DEG`` (the paper's observation: a contact on the outer boundary of one part
+    and an inner one of another needs a rotary degree of freedom).
+    """
+    for name, pl in grasp["placements"].items():
+        r = np.array(pl["transform"])[:3, :3]
+        d = approach_directions(loaded[name], np.array(pl["points"]), np.array(pl["normals"]))
+        pl["approach"] = (d @ r.T).tolist()
+    spread = []
+    for k in range(len(grasp["contacts"])):
+        dirs = [np.array(pl["approach"][k]) for pl in grasp["placements"].values()]
+        dirs = [u for u in dirs if np.linalg.norm(u) > 0]
+        spread.append(max((_angle(u, v) for i, u in enumerate(dirs) for v in dirs[i + 1:]), default=0.0))
+    grasp["approach_spread_deg"] = spread
+    grasp["rotary_dof"] = [s > ROTARY_DEG for s in spread]
+
+
+def lookups(con, chosen, n=3):
+    """The rows the design needs from the run's tables (views ``candidates``, ``matches``)
+    for n-clamp grasps.
+
+    Returns
+    -------
+    candidates : dict of (part, candidate) -> ((face_0, ..., face_{n-1}), q, level)
+    matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
+    """
+    needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
+    cand_rows, match_rows = {}, {}
+    for g in chosen["grasps"]:
+        for r in con.execute(
+                "select match_part, match_candidate, match_view, match_q from matches "
+                "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
+            match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
+            needed.add((r[0], r[1]))
+    faces = ", ".join(f"face_{k}" for k in range(n))
+    for part, cand in needed:
+        row = con.execute(f"select {faces}, q, level from candidates where part = $1 and candidate = $2",
+                          [part, cand]).fetchone()
+        cand_rows[(part, cand)] = (tuple(row[:n]), row[n], row[n + 1])
+    return cand_rows, match_rows
+
+
+def table(doc):
+    """The design as rows (``design.parquet``): one per grasp, part and clamp;
+    ``distance_error`` is the clamp's worst (:func:`clamp_distance_error`)."""
+    rows = {k: [] for k in ("grasp", "part", "window_source", "level", "clamp", "face", "q", "x", "y", "z",
+                            "gx", "gy", "gz", "ax", "ay", "az", "distance_error", "axis_angle_deg",
+                            "approach_x", "approach_y", "approach_z", "approach_spread_deg", "rotary_dof",
+                            "epsilon", "clamp_load_n", "safety_factor", "sag_mm", "position_error_mm")}
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            for k in range(len(g["contacts"])):
+                rows["grasp"].append(gi)
+                rows["part"].append(name)
+                rows["window_source"].append(pl["window_source"])
+                rows["level"].append(pl["level"])
+                rows["clamp"].append(k)
+                rows["face"].append(pl["faces"][k])
+                rows["q"].append(g["quality"][name])
+                for a, v in zip("xyz", pl["points"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("gx", "gy", "gz"), g["contacts"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("ax", "ay", "az"), g["axes"][k]):
+                    rows[a].append(v)
+                for a, v in zip(("approach_x", "approach_y", "approach_z"), pl["approach"][k]):
+                    rows[a].append(v)
+                rows["distance_error"].append(clamp_distance_error(pl["distance_error"], k, len(g["contacts"])))
+                rows["axis_angle_deg"].append(pl["axis_angle_deg"][k])
+                rows["approach_spread_deg"].append(g["approach_spread_deg"][k])
+                rows["rotary_dof"].append(g["rotary_dof"][k])
+                rows["epsilon"].append(pl["epsilon"])
+                rows["clamp_load_n"].append(pl["clamp_load_n"][k] if pl["clamp_load_n"] else None)
+                rows["safety_factor"].append(pl["safety_factor"])
+                rows["sag_mm"].append(pl["sag_mm"])
+                rows["position_error_mm"].append(pl["position_error_mm"][k])
+    return pa.table(rows)
+
+
+def deflection_table(doc, evaluator):
+    """The sag field of every placement (``deflection.parquet``): per grasp, part and plate
+    vertex its position (part coordinates) and deflection ``w`` (mm)."""
+    grasp, part, xyz, w = [], [], [np.empty((0, 3))], [np.empty(0)]
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            w.append(evaluator.deflections[(name, tuple(pl["faces"]))])
+            xyz.append(evaluator.plates[name].points)
+            grasp += [gi] * len(w[-1])
+            part += [name] * len(w[-1])
+    xyz = np.concatenate(xyz)
+    return pa.table({"grasp": pa.array(grasp, pa.int64()), "part": pa.array(part, pa.string()),
+                     "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "w": np.concatenate(w)})
+
+
+def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=None):
+    """The design document.
+
+    Parameters
+    ----------
+    chosen : dict
+        The cover, from :func:`pipeline.design.cover.choose`.
+    cand_rows : dict of (part, candidate) -> ((face_0, ..., face_{n-1}), q, level)
+    match_rows : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
+        Both from :func:`lookups`.
+    loaded : dict of name -> pipeline.mesh.parts.Part
+    own_windows : collection of str
+        The parts whose candidates come from their own window (see
+        :func:`pipeline.search.quality.find_window`); each placement says ``window_source``
+        (``family``, ``own``, or ``descent`` for a candidate found below the window,
+        :mod:`pipeline.join.descent`) and its ``level``.
+    evaluator : pipeline.design.physics.Evaluator or None
+        Each placement gets its physics (epsilon, clamp loads, safety factor, sag,
+        position error; :mod:`pipeline.design.physics`); a new one when None.
+    """
+    evaluator = evaluator or physics.Evaluator(cfg)
+    grasps = []
+    for g in chosen["grasps"]:
+        ref_part, ref_cand = g["part"], g["candidate"]
+        ref_faces, q_ref, level_ref = cand_rows[(ref_part, ref_cand)]
+        ref_faces = np.array(ref_faces)
+        pts, nrm, T = placement(loaded[ref_part], ref_faces)
+        contacts = (T[:3, :3] @ pts.T).T + T[:3, 3]
+        axes = (T[:3, :3] @ nrm.T).T
+        places, quality = {}, {}
+        for name in g["parts"]:
+            if name == ref_part:
+                faces, q, level = ref_faces, q_ref, level_ref
+            else:
+                mc, mv, q = match_rows[(ref_part, ref_cand, name)]
+                canonical, _, level = cand_rows[(name, mc)]
+                faces = features.relabel(canonical, mv)
+            p, n, t = placement(loaded[name], faces)
+            moved = (t[:3, :3] @ p.T).T + t[:3, 3]
+            d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
+            places[name] = {
+                "window_source": "descent" if level > 0 else "own" if name in own_windows else "family",
+                "level": int(level),
+                "transform": t.tolist(),
+                "points": p.tolist(),
+                "normals": n.tolist(),
+                "faces": [int(f) for f in faces],
+                "distance_error": ((d_p - d_g) / d_g).tolist(),
+                "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(len(faces))],
+            }
+            places[name].update(evaluator.evaluate(loaded[name], p, n, faces, t, contacts))
+            quality[name] = float(q)
+        grasp = {
+            "parts": list(g["parts"]),
+            "reference": {"part": ref_part, "candidate": int(ref_cand)},
+            "worst_q": float(g["worst_q"]),
+            **({"rank_value": float(g["rank_value"])} if "rank_value" in g else {}),
+            "quality": quality,
+            "contacts": contacts.tolist(),
+            "axes": axes.tolist(),
+            "placements": places,
+        }
+        approaches(grasp, loaded)
+        grasps.append(grasp)
+    return {
+        "units": "mm",
+        "config": cfg,
+        "common": chosen["common"],
+        "uncovered": chosen["uncovered"],
+        "grasps": grasps,
+    }
+
+
+def verify(design, sources, cfg):
+    """Re-check every placement from the part meshes; raise :class:`VerificationError`.
+
+    Parameters
+    ----------
+    sources : dict of name -> path of the part mesh
+    """
+    tol = rule.tolerance(cfg)
+    pos_tol = float(cfg["matches"]["position_tolerance_mm"])
+    cone = rule.cone_deg(cfg)
+    eps = 1e-9
+    checked = 0
+    meshes = {}
+    for gi, g in enumerate(design["grasps"]):
+        contacts = np.array(g["contacts"])
+        axes = np.array(g["axes"])
+        d_g = _pair_distances(contacts)
+        for name, pl in g["placements"].items():
+            where = f"grasp {gi}, part {name}"
+            if name not in meshes:
+                meshes[name] = parts.load(sources[name], cfg)
+            m = meshes[name]
+            faces = np.array(pl["faces"])
+            if faces.min() < 0 or faces.max() >= len(m.faces):
+                raise VerificationError(f"{where}: face id out of range for {sources[name]}")
+            centroids, nrm, _ = face_geometry(m.vertices, m.faces[faces])
+            pts = np.array(pl["points"])
+            size = float(np.ptp(m.vertices, axis=0).max())
+            if np.abs(centroids - pts).max() > cfg["verify"]["surface_tolerance"] * size:
+                raise VerificationError(f"{where}: a contact point is not on its face of the surface")
+            t = np.array(pl["transform"])
+            r = t[:3, :3]
+            if np.abs(r @ r.T - np.eye(3)).max() > 1e-9 or abs(np.linalg.det(r) - 1) > 1e-9 \
+                    or np.abs(t[3] - [0, 0, 0, 1]).max() > 0:
+                raise VerificationError(f"{where}: the transform is not a rigid motion")
+            moved = (r @ pts.T).T + t[:3, 3]
+            err = np.abs(_pair_distances(moved) - d_g) / d_g
+            if err.max() > tol + eps:
+                raise VerificationError(
+                    f"{where}: a contact distance is off by {err.max():.2%} (tolerance {tol:.0%})")
+            if pos_tol > 0:
+                off = position_error(contacts, moved).max()
+                if off > pos_tol * (1 + 1e-9):
+                    raise VerificationError(f"{where}: a contact is {off:.3f} mm off the gripper's after the best "
+                                            f"rigid alignment (matches.position_tolerance_mm = {pos_tol})")
+            if len(faces) != len(contacts) or len(pts) != len(contacts):
+                raise VerificationError(f"{where}: {len(faces)} faces and {len(pts)} points for "
+                                        f"{len(contacts)} clamps")
+            for k in range(len(contacts)):
+                ang = _axis_angle_deg(r @ nrm[k], axes[k])
+                if ang > cone + 1e-7:
+                    raise VerificationError(
+                        f"{where}: clamp {k} axis is {ang:.2f} deg off (friction cone {cone:.2f} deg)")
+            checked += 1
+    return checked

@@ -1,0 +1,407 @@
+"""Stage 5, matches: the similarity join of the candidate grasp sets (JoinCGS), in DuckDB.
+
+Two grasps match when, under one admissible labelling, every side of the other is
+within ``+-tol`` of the reference's and every clamp axis lies within the friction
+cone (half-angle ``atan(mu)``) of the reference's, in the grasp frame; for n >= 4 clamps
+the same holds for every further contact's distances and axis, and no further contact
+lies on the other side of the reference plane (``further_match``). For a reference
+grasp and another part the join gives its best match: the matching member with the
+highest q (ties: the smaller candidate id), or none.
+
+The SQL is ``sql/match/<nn>_<table>.sql``, one file per table it creates, in order
+(``00_macros.sql``: the expressions they share, the exact test among them):
+
+1. ``members``: every feature view in its sub-cell (side bins of log-width
+   ``u = ln((1 + tol) / (1 - tol)) / matches.bins_per_range``);
+2. ``sub_cells``: per occupied sub-cell its member count, best member and axis ranges;
+3. ``refs``: every reference grasp with the bins its range reaches, and its group (the
+   grasps of one part that reach the same bins);
+4. ``groups``: per group the union of its grasps' match boxes;
+5. ``group_cells``: every sub-cell a group reaches, and whether it is in its core (inside
+   every grasp's range);
+6. ``reach``: per group and other part the best member in reach (``union_top``), the
+   best in the core (``core_top``), and the axis ranges in reach;
+7. ``bounds``, 8. ``worst``, 9. ``todo`` (bounded mode): what those summaries prove
+   per grasp, and the next grasps to search;
+10. ``probes``: the grasps to search and the parts they reach (axis ranges can rule a
+    part out); 12. ``lists``: per group and other part the members in its union box no
+    worse than ``core_top``, ranked; 13. ``open``, 14. ``hits``, 15. ``still_open``: each
+    probe tests its group's list in doubling rank windows and closes at its first match,
+    which is its best (every better member of its range is earlier in the list);
+    11. ``pending``: the probes for which the core's best members failed the axis test
+    search a second-level list of the members past ``core_top`` the same way;
+16. ``common`` (bounded mode): the exact worst-part q of every searched grasp that serves every part;
+17. ``matches``: the best match with its side error and axis angle.
+
+The work follows the groups and the lists, not the matching pairs: on a flat family,
+where every axis test passes and one grasp matches thousands of near-identical
+neighbours, a grasp's search ends within the first ranks of its group's list.
+
+Two modes (``matches.mode``):
+
+* ``bounded`` (default): the threshold algorithm. A grasp's worst-part q is at most its own
+  q and every ``q_max`` (step 6), and at least the core matches' q when the core's best
+  member matches in every other part. Grasps are searched in descending upper bound
+  until no unsearched grasp can beat the best common grasp found, so ``matches`` holds
+  the grasps the cover could choose; when no grasp is common to all parts, every grasp
+  is searched (as in ``full``) for the minimum cover.
+* ``full``: every grasp is searched; ``matches`` holds every candidate's best match in
+  every other part, for ad-hoc SQL.
+
+Both give the same design (``tests/test_matches.py``).
+
+On a Ray cluster (``--ray``, :mod:`pipeline.cluster`) the join is split into disjoint
+ranges of the references' first side bin, each prepared in its own DuckDB
+(:func:`prepare_range`); :func:`join` runs the same searches through
+:class:`Searches` or its split counterpart, with the same matches.
+"""
+import math
+import time
+
+import numpy as np
+
+from ..core import progress, rule, sql, store
+from ..core.geometry import position_errors
+from ..search import features
+
+
+def _list_matrix(arr, rows):
+    """A list column as a (rows, length) float matrix, NaN rows where it is null; None when
+    every row is null (a 3-clamp grasp has no further contacts)."""
+    arr = arr.combine_chunks() if hasattr(arr, "combine_chunks") else arr
+    valid = arr.is_valid().to_numpy(zero_copy_only=False)
+    if not valid.any():
+        return None
+    flat = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+    out = np.full((rows, len(flat) // int(valid.sum())), np.nan)
+    out[valid] = flat.reshape(valid.sum(), -1)
+    return out
+
+
+def position_error(r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height):
+    """SQL function ``position_error`` (vectorised over Arrow arrays): per pair of labelled
+    grasps (reference ``r``, member ``m``, their features), the largest distance between
+    corresponding contacts after the best rigid alignment of the member's contacts onto
+    the reference's (:func:`pipeline.core.geometry.position_errors`), in mm; null where an input
+    is null."""
+    import pyarrow as pa
+
+    rows = len(r_side_0)
+    col = lambda a: np.asarray(a.to_numpy(zero_copy_only=False), dtype=np.float64)
+    rs = np.column_stack([col(r_side_0), col(r_side_1), col(r_side_2)])
+    ms = np.column_stack([col(m_side_0), col(m_side_1), col(m_side_2)])
+    rd, rh, md, mh = (_list_matrix(a, rows) for a in (r_dist, r_height, m_dist, m_height))
+    ok = np.isfinite(rs).all(axis=1) & np.isfinite(ms).all(axis=1)
+    if rd is not None or md is not None:
+        if rd is None or md is None:
+            return pa.nulls(rows, pa.float64())
+        ok &= np.isfinite(rd).all(axis=1) & np.isfinite(md).all(axis=1)
+    out = np.full(rows, np.nan)
+    if ok.any():
+        pr = features.contacts_from_features(rs[ok], None if rd is None else rd[ok], None if rh is None else rh[ok])
+        pm = features.contacts_from_features(ms[ok], None if md is None else md[ok], None if mh is None else mh[ok])
+        out[ok] = position_errors(pr, pm).max(axis=1)
+    return pa.array(out, mask=~ok)
+
+
+def register_functions(con):
+    """Register the join's Python functions (``position_error``) on ``con``, once."""
+    import duckdb
+
+    have = con.execute("select count(*) from duckdb_functions() where function_name = 'position_error'").fetchall()
+    if have[0][0]:
+        return
+    d = duckdb.sqltypes.DOUBLE
+    lst = duckdb.list_type(d)
+    con.create_function("position_error", position_error, [d, d, d, lst, lst, d, d, d, lst, lst], d,
+                        type="arrow", null_handling="special", side_effects=False)
+
+
+def params(cfg):
+    m = cfg["matches"]
+    return {"tol": rule.tolerance(cfg),
+            "pos_tol": float(m["position_tolerance_mm"]),
+            "cos_cone": rule.cos_cone(cfg),
+            # the axis-range prune, widened so that rounding only keeps a sub-cell
+            "cone_deg": rule.cone_deg(cfg) + 1e-6,
+            "u": rule.bin_width(cfg),
+            "span": int(m["bins_per_range"]) + 3}
+
+
+def _count(con, table):
+    return con.execute(f'select count(*) from "{table}"').fetchall()[0][0]
+
+
+def _rounds(con, p, log, level):
+    """Open the probes of table ``asked`` on their lists of this level and test ranks in
+    doubling windows (1, 2-3, 4-7, ...); every first hit goes to table ``found``."""
+    t = time.perf_counter()
+    n_list = sql.materialise(con, "lists", "match/12_lists", {"level": level, "cone_deg": p["cone_deg"]})
+    open_probes = sql.materialise(con, "open", "match/13_open")
+    asked = _count(con, "asked")
+    log(f"matches: level {level}: {asked:,} probes, lists of {n_list:,} members "
+        f"({time.perf_counter() - t:.1f} s)")
+    lo, width, rounds, hits_total = 1, 1, 0, 0
+    while open_probes:
+        hi = lo + width - 1
+        tr = time.perf_counter()
+        hits = sql.materialise(con, "hits", "match/14_hits",
+                               {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"],
+                                "pos_tol": p["pos_tol"]})
+        con.execute("insert into found select * from hits").fetchall()
+        store.kill_point(f"matches:level {level} round {rounds + 1}")
+        still = sql.materialise(con, "still_open", "match/15_still_open", {"hi": hi})
+        con.execute("drop table open").fetchall()
+        con.execute("alter table still_open rename to open").fetchall()
+        dt = time.perf_counter() - tr
+        log(f"matches: level {level} ranks {lo}-{hi}: {open_probes:,} open probes, {hits:,} matched "
+            f"({dt:.1f} s, {open_probes / max(dt, 1e-9):,.0f} probes/s)")
+        progress.report(log, f"matches: level {level} probes closed", asked - still, asked, "probes")
+        open_probes = still
+        hits_total += hits
+        rounds += 1
+        lo, width = hi + 1, width * 2
+    return {"probes": asked, "list_members": n_list, "rounds": rounds, "matched": hits_total}
+
+
+def search(con, p, log, what):
+    """Find the best match of every grasp in table ``todo`` (part, candidate) in every
+    other part; append rows (part, candidate, match_part, member_order) to ``found``.
+
+    Returns
+    -------
+    dict : grasps, per level its probes, list members, rounds and matches; seconds
+    """
+    t = time.perf_counter()
+    sql.materialise(con, "probes", "match/10_probes", {"cone_deg": p["cone_deg"]})
+    log(f"matches: {what}: {_count(con, 'todo'):,} grasps")
+    con.execute("create or replace temp view asked as select * from probes").fetchall()
+    levels = [_rounds(con, p, log, 1)]
+    if sql.materialise(con, "pending", "match/11_pending"):
+        con.execute("create or replace temp view asked as select * from pending").fetchall()
+        levels.append(_rounds(con, p, log, 2))
+    con.execute("insert into searched select part, candidate from todo").fetchall()
+    return {"grasps": _count(con, "todo"), "levels": levels, "seconds": time.perf_counter() - t}
+
+
+def serves_all(con, table, parts):
+    """Whether some grasp of a matches table (``matches``, or the descent's
+    ``kept_matches``) has a match in every other of the ``parts`` parts."""
+    assert table in ("matches", "kept_matches")
+    return con.execute(f'select count(*) from (select part, candidate from "{table}" group by all '
+                       "having count(distinct match_part) = $1)", [parts - 1]).fetchall()[0][0] > 0
+
+
+def _best_common(con, others, keep=1):
+    """The ``keep``-th highest exact worst-part q among the searched grasps that serve
+    every part (None when fewer do)."""
+    rows = con.execute(sql.text("match/16_common"), {"others": others, "keep": keep}).fetchall()
+    return rows[0][0] if rows else None
+
+
+def keep_common(cfg, parts):
+    """How many common grasps (rows of ``refs``, one per part and candidate) bounded mode
+    must find: 1 when the cover ranks by q; ``cover.physics_top`` per part when it ranks
+    the top grasps by their physics (:mod:`pipeline.rank`)."""
+    return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"]) * parts
+
+
+ALL_BINS = (-2**31, 2**31 - 1)   # every first-side bin: the join in one piece
+
+
+def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS):
+    """Steps 1-6 on ``member_features`` and ``ref_features`` (with ``refs_are_members``: a
+    view of table ``members``, made here); the found and searched tables start empty.
+    ``ref_bins`` (lo, hi): only the references whose first side's range starts in those
+    bins (a range of the split join, :func:`prepare_range`)."""
+    t0 = time.perf_counter()
+    register_functions(con)
+    sql.script(con, "match/00_macros")
+    n_members = sql.materialise(con, "members", "match/01_members")
+    if refs_are_members:
+        con.execute("create or replace temp view ref_features as select * from members").fetchall()
+    sql.materialise(con, "sub_cells", "match/02_sub_cells")
+    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"],
+                                                            "from_lo": ref_bins[0], "from_hi": ref_bins[1]})
+    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
+    sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
+    n_reach = sql.materialise(con, "reach", "match/06_reach")
+    log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
+        f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
+    reset_found(con)
+    con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+
+
+def reset_found(con):
+    """An empty table ``found`` (part, candidate, match_part, member_order): the best matches
+    the searches find."""
+    con.execute("create or replace temp table found "
+                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
+
+
+def prepare_range(con, feature_files, cfg, ref_bins, log=print):
+    """Steps 1-6 of one range of the split join (:mod:`pipeline.cluster`): the references
+    whose first side's range starts in bins ``ref_bins`` (lo, hi), against the members
+    whose first side lies in a bin they can reach (lo .. hi + span - 1: a range covers at
+    most ``span`` bins, step 5). A grasp's group and its best matches are those of the
+    whole join (a group is the grasps of one part that reach the same bins, so never split)."""
+    p = params(cfg)
+    import duckdb
+
+    rel = sql.view_features(con, feature_files)
+    reach = duckdb.ColumnExpression("bin_0").between(duckdb.ConstantExpression(int(ref_bins[0])),
+                                                     duckdb.ConstantExpression(int(ref_bins[1]) + p["span"] - 1))
+    rel.filter(reach).create_view("range_features", replace=True)
+    con.execute("create or replace temp view member_features as "
+                "select *, candidate as member_rank from range_features").fetchall()
+    _prepare(con, p, log, refs_are_members=True, ref_bins=ref_bins)
+    return p
+
+
+class Searches:
+    """The join's searches where its tables are: one DuckDB connection (the whole join in
+    one process). :class:`pipeline.cluster.RangeSearches` has the same methods for a join
+    split over a Ray cluster's ranges.
+
+    ``parts`` is the number of parts in the family."""
+
+    def __init__(self, con, p, log, parts):
+        self.con, self.p, self.log, self.parts = con, p, log, parts
+
+    def bounds(self):
+        """Steps 7-8: table ``worst``; returns its row count."""
+        p = self.p
+        sql.materialise(self.con, "bounds", "match/07_bounds",
+                        {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
+        return sql.materialise(self.con, "worst", "match/08_worst", {"others": self.parts - 1})
+
+    def search(self, what):
+        """Search the grasps of table ``todo`` (see :func:`search`)."""
+        return search(self.con, self.p, self.log, what)
+
+    def matches(self):
+        """Step 17: table ``matches``."""
+        sql.materialise(self.con, "matches", "match/17_matches")
+
+
+def join(con, feature_files, cfg, log=print, cluster=None):
+    """Run the join; leave table ``matches`` in ``con`` and return its statistics.
+
+    Parameters
+    ----------
+    con : duckdb.DuckDBPyConnection
+    feature_files : list of str
+        The features table's Parquet files (all parts, :func:`pipeline.core.store.stage_files`).
+    cfg : dict
+    cluster : pipeline.cluster.Cluster, optional
+        Split the join over disjoint ranges of the references' first side bin, each a
+        DuckDB on a Ray worker over the same Parquet files (the same matches).
+
+    Returns
+    -------
+    dict
+        ``mode``, ``searched`` ("all" or "contenders": the grasps ``matches`` covers),
+        per-search statistics, seconds.
+    """
+    p = params(cfg)
+    mode = cfg["matches"]["mode"]
+    t0 = time.perf_counter()
+    sql.view_features(con, feature_files)
+    if cluster is None:
+        # one level: the candidate ids already run in descending q, and every grasp is a reference
+        con.execute("create or replace temp view member_features as "
+                    "select *, candidate as member_rank from features").fetchall()
+        _prepare(con, p, log, refs_are_members=True)
+        searches = Searches(con, p, log, _parts(con))
+    else:
+        searches = cluster.range_searches(con, feature_files, cfg, p, log)
+    stats = {"mode": mode, "searches": []}
+    if mode == "full":
+        con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
+        stats["searches"].append(searches.search("every grasp"))
+        stats["searched"] = "all"
+    else:
+        stats.update(bounded(con, log, keep_common(cfg, searches.parts), searches))
+    searches.matches()
+    stats["seconds"] = time.perf_counter() - t0
+    return stats
+
+
+def join_levels(con, cfg, part, refs, members, mode, log=print):
+    """The candidates of ``part`` in levels ``refs`` (lo, hi) against the members of
+    levels ``members`` (lo, hi) of view ``features``: each grasp's best match among those
+    members in every other part, in table ``matches`` (see :mod:`pipeline.descent`).
+    ``mode`` as ``matches.mode``: ``bounded`` searches the grasps that can beat the best
+    common grasp (all of them when none is common), ``full`` every grasp.
+
+    Returns
+    -------
+    dict : ``searched`` ("all" or "contenders") and the searches' statistics
+    """
+    p = params(cfg)
+    sql.materialise(con, "member_features", "match/descent_members", {"lo": members[0], "hi": members[1]})
+    sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
+    _prepare(con, p, log)
+    searches = Searches(con, p, log, _parts(con))
+    if mode == "bounded":
+        stats = bounded(con, log, keep_common(cfg, searches.parts), searches)
+    else:
+        con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
+        stats = {"searches": [searches.search(f"{part}, levels {refs[0]}-{refs[1]}, against levels "
+                                              f"{members[0]}-{members[1]}")], "searched": "all"}
+    searches.matches()
+    return stats
+
+
+WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "sub_cells", "refs", "range_refs",
+               "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
+               "found", "searched")
+
+
+def drop_work_tables(con):
+    """Free the join's intermediate tables and views (``matches`` stays)."""
+    con.execute("drop view if exists asked").fetchall()
+    for name in WORK_TABLES:
+        kind = con.execute("select table_type from information_schema.tables where table_name = $1",
+                           [name]).fetchall()
+        if kind:
+            con.execute(f'drop {"view" if kind[0][0] == "VIEW" else "table"} "{name}"').fetchall()
+
+
+def _parts(con):
+    return con.execute("select count(distinct part) from members").fetchall()[0][0]
+
+
+def bounded(con, log, keep, searches):
+    """Search grasps in descending upper bound of their worst-part q until no unsearched
+    grasp can beat the ``keep``-th best common grasp found; with none common, search every
+    grasp. ``searches`` (:class:`Searches`) runs the steps; tables ``worst``, ``todo``,
+    ``searched``, ``found`` and ``refs`` are in ``con``."""
+    t = time.perf_counter()
+    parts = searches.parts
+    n_worst = searches.bounds()
+    # the keep-th largest proven lower bound is a lower bound on the keep-th best
+    rows = con.execute("select worst_q_min from worst where worst_q_min is not null "
+                       "order by worst_q_min desc limit 1 offset $1", [keep - 1]).fetchall()
+    best = rows[0][0] if rows else None
+    log(f"matches: bounds: {n_worst:,} grasps reach every other part; the best common grasp "
+        f"has a worst-part q of at least {best if best is not None else 'nothing known'} "
+        f"({time.perf_counter() - t:.1f} s)")
+    search_stats, batch = [], 4096
+    while True:
+        threshold = best if best is not None else -math.inf
+        if not sql.materialise(con, "todo", "match/09_contenders", {"threshold": threshold, "batch": batch}):
+            break
+        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}"))
+        found = _best_common(con, parts - 1, keep)
+        if found is not None and (best is None or found > best):
+            best = found
+        batch *= 4
+    common = _best_common(con, parts - 1)
+    if common is not None:
+        return {"searches": search_stats, "searched": "contenders", "best_worst_q": common}
+    log("matches: no grasp serves every part; every grasp is searched for the minimum cover")
+    con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
+                "anti join searched as s on s.part = r.part and s.candidate = r.candidate").fetchall()
+    search_stats.append(searches.search("every other grasp"))
+    return {"searches": search_stats, "searched": "all", "best_worst_q": None}

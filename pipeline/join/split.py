@@ -1,0 +1,145 @@
+"""The join split into ranges for a Ray cluster (``--ray``): the references are cut into
+disjoint ranges of their first side bin, one Ray actor each (:class:`JoinRange`), each a
+DuckDB over the run's Parquet files; the driver (:class:`RangeSearches`) keeps the
+bounded mode's threshold loop, hands each range its share of every batch of grasps and
+unions the ranges' matches into table ``matches``.
+
+A range is whole bins, so the grasps of one group (one part, the same bins) are never
+split, and each grasp's best matches do not depend on the split (tested for 3 and 8
+ranges against the whole join). Every actor call is a function of its prepared tables and
+its arguments, so an actor restarted after its process died answers a retried call
+exactly as before.
+
+``cluster`` is a :class:`pipeline.cluster.Cluster` (its ``ray``, ``get``, ``cpus``,
+``work`` folder, ``quiet`` and ``retries``); this module imports no Ray itself.
+"""
+import time
+from pathlib import Path
+
+from ..core import sql, store
+from ..core.progress import StderrLog
+from . import matches
+
+
+class JoinRange:
+    """A Ray actor: one range of the split join, its steps 1-6 in its own DuckDB
+    (:func:`pipeline.join.matches.prepare_range`). Every call is a function of those tables and
+    its arguments, so an actor restarted after its process died (the tables prepared
+    again) answers a retried call exactly as before."""
+
+    def __init__(self, feature_files, cfg, ref_bins, spill_dir, quiet):
+        self.log = StderrLog(quiet, f"range {ref_bins[0]}..{ref_bins[1]}: ")
+        self.con = sql.connect(threads=1, memory_gib=cfg["matches"]["memory_gib"], spill_dir=spill_dir)
+        self.p = matches.prepare_range(self.con, feature_files, cfg, ref_bins, self.log)
+
+    def bounds(self, parts):
+        """Steps 7-8 of this range's references: their rows of table ``worst``."""
+        matches.Searches(self.con, self.p, self.log, parts).bounds()
+        return self.con.table("worst").to_arrow_table()
+
+    def search(self, todo, parts, what):
+        """Search the grasps ``todo`` (part, candidate) of this range: their best matches
+        (part, candidate, match_part, member_order, match_q) and the search's statistics."""
+        matches.reset_found(self.con)
+        self.con.register("todo_rows", todo)
+        self.con.execute("create or replace temp table todo as select part, candidate from todo_rows").fetchall()
+        self.con.unregister("todo_rows")
+        stats = matches.Searches(self.con, self.p, self.log, parts).search(what)
+        found = self.con.sql(
+            "select f.part, f.candidate, f.match_part, f.member_order, m.q as match_q from found as f "
+            "join members as m on m.part = f.match_part and m.member_order = f.member_order").to_arrow_table()
+        return found, stats
+
+    def write(self, found, path):
+        """Step 17 for this range's ``found`` rows, written to ``path`` (atomically)."""
+        self.con.register("found_rows", found)
+        self.con.execute("create or replace temp table found as "
+                         "select part, candidate, match_part, member_order from found_rows").fetchall()
+        self.con.unregister("found_rows")
+        sql.materialise(self.con, "matches", "match/17_matches")
+        store.write_table(self.con.table("matches").arrow(), path)
+        return path
+
+
+class RangeSearches:
+    """The driver's side of the split join, with the methods of
+    :class:`pipeline.join.matches.Searches`: tables ``range_refs`` (every reference, its q and
+    its range's bin), ``refs`` (a view of it), ``worst``, ``todo``, ``found``, ``members``
+    (the q of every member found) and ``searched`` are in the driver's ``con``, so the
+    bounded mode's loop (:func:`pipeline.join.matches.bounded`) runs there unchanged."""
+
+    def __init__(self, cluster, con, feature_files, cfg, p, log):
+        t = time.perf_counter()
+        self.cluster, self.con, self.log = cluster, con, log
+        sql.script(con, "match/00_macros")
+        n_refs = sql.materialise(con, "range_refs", "match/range_refs", {"tol": p["tol"], "u": p["u"]})
+        con.execute("create or replace temp view refs as select * from range_refs").fetchall()
+        self.parts = con.execute("select count(distinct part) from range_refs").fetchall()[0][0]
+        rows = con.execute(sql.text("match/ranges"), {"ranges": cluster.cpus}).fetchall()
+        self.ranges = [(lo, hi) for _, lo, hi, _ in rows]
+        actor = cluster.ray.remote(num_cpus=1, max_restarts=cluster.retries, max_task_retries=cluster.retries,
+                                   scheduling_strategy="SPREAD")(JoinRange)
+        self.actors = [actor.remote(feature_files, cfg, (lo, hi),
+                                      str(cluster.work / f"range-{k}"), cluster.quiet)
+                       for k, (lo, hi) in enumerate(self.ranges)]
+        matches.reset_found(con)
+        con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+        con.execute("create or replace temp table members "
+                    "(part varchar, member_order bigint, q double)").fetchall()
+        log(f"matches: {n_refs:,} grasps in {len(self.ranges)} ranges of their first side bin "
+            f"(sizes {', '.join(str(r[3]) for r in rows)}) on {len(self.actors)} Ray actors "
+            f"({time.perf_counter() - t:.1f} s)")
+
+    def bounds(self):
+        tables = self.cluster.get([a.bounds.remote(self.parts) for a in self.actors], "matches: bounds")
+        self._table("worst", tables)
+        return self.con.execute("select count(*) from worst").fetchall()[0][0]
+
+    def _table(self, name, tables):
+        import pyarrow as pa
+
+        self.con.register("range_rows", pa.concat_tables(tables))
+        self.con.execute(f'create or replace temp table "{name}" as select * from range_rows').fetchall()
+        self.con.unregister("range_rows")
+
+    def _share(self, table, k):
+        lo, hi = self.ranges[k]
+        return self.con.sql(
+            f'select t.* exclude (from_0) from (select x.*, r.from_0 from "{table}" as x join range_refs as r '
+            "on r.part = x.part and r.candidate = x.candidate) as t where t.from_0 between $lo and $hi",
+            params={"lo": lo, "hi": hi}).to_arrow_table()
+
+    def search(self, what):
+        t = time.perf_counter()
+        con = self.con
+        calls = []
+        for k, a in enumerate(self.actors):
+            todo = self._share("todo", k)
+            if todo.num_rows:
+                calls.append(a.search.remote(todo, self.parts, what))
+        results = self.cluster.get(calls, f"matches: {what}")
+        for found, _ in results:
+            con.register("found_rows", found)
+            con.execute("insert into found select part, candidate, match_part, member_order from found_rows").fetchall()
+            con.execute("insert into members select distinct f.match_part, f.member_order, f.match_q "
+                        "from found_rows as f anti join members as m "
+                        "on m.part = f.match_part and m.member_order = f.member_order").fetchall()
+            con.unregister("found_rows")
+        n = con.execute("select count(*) from todo").fetchall()[0][0]
+        con.execute("insert into searched select part, candidate from todo").fetchall()
+        self.log(f"matches: {what}: {n:,} grasps over {len(calls)} ranges ({time.perf_counter() - t:.1f} s)")
+        return {"grasps": n, "ranges": [s for _, s in results], "seconds": time.perf_counter() - t}
+
+    def matches(self):
+        paths = [str(self.cluster.work / f"matches-{k}.parquet") for k in range(len(self.actors))]
+        calls = [a.write.remote(self._share("found", k), paths[k]) for k, a in enumerate(self.actors)]
+        self.cluster.get(calls, "matches: writing the ranges")
+        sql.view_parquet(self.con, "range_matches", paths)
+        self.con.execute("create or replace temp table matches as select * from range_matches "
+                         "order by part, candidate, match_part").fetchall()
+        self.con.execute("drop view range_matches").fetchall()
+        for a in self.actors:
+            self.cluster.ray.kill(a)
+        self.actors = []
+        for p in paths:           # in matches.parquet now; free the disk before the run goes on
+            Path(p).unlink(missing_ok=True)

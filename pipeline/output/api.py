@@ -1,0 +1,73 @@
+"""A Python API over a run folder: one polars LazyFrame per table, read-only.
+
+    from pipeline import open_run
+    r = open_run("runs/plates")
+    r.candidates.filter(pl.col("part") == "plate_hole").sort("q", descending=True).head(5).collect()
+
+Each frame is ``polars.scan_parquet`` over the table's Parquet files
+(:func:`pipeline.core.store.table_files`: a file, or one per part): the same data as the SQL
+session's views (:mod:`pipeline.output.session`), named as they are, read lazily,
+nothing written. ``r.summary`` is ``run.json``. A folder that is no run, or a run that
+has not written a table yet, is an :class:`~pipeline.core.errors.InputError` naming the
+folder and the missing stage.
+"""
+import json
+from pathlib import Path
+
+from ..core import store
+from ..core.errors import InputError
+
+# table -> (its path in the run folder, the stage that writes it); the SQL views too
+TABLES = {
+    "parts": ("parts.parquet", "parts"),
+    "boundary": ("boundary", "boundary"),
+    "quality": ("quality/histogram.parquet", "quality"),
+    "windows": ("quality/windows.parquet", "quality"),
+    "candidates": ("candidates", "candidates"),
+    "features": ("features", "candidates"),
+    "matches": ("matches.parquet", "matches"),
+    "descent": ("descent.parquet", "matches"),
+    "cover": ("cover.parquet", "cover"),
+    "ranking": ("ranking.parquet", "cover"),
+    "design": ("design.parquet", "design"),
+    "deflection": ("deflection.parquet", "design"),
+}
+
+
+class Run:
+    """A run folder's tables as polars LazyFrames (attributes named as :data:`TABLES`)."""
+
+    def __init__(self, folder):
+        self.folder = store.check_run(folder)
+
+    def __dir__(self):
+        return sorted(set(super().__dir__()) | set(TABLES) | {"summary"})
+
+    def __getattr__(self, name):
+        if name not in TABLES:
+            raise AttributeError(f"{type(self).__name__} has no table {name!r}; tables: {', '.join(TABLES)}")
+        import polars as pl
+
+        rel, stage = TABLES[name]
+        files = store.table_files(self.folder, rel)
+        if not files:
+            raise InputError(f"{self.folder}: the run is incomplete: stage {stage} has not written {rel}; "
+                             "run `smcog run` on it again to finish")
+        return pl.scan_parquet(files, hive_partitioning=False)
+
+    @property
+    def summary(self):
+        """``run.json``: the run's counts, seconds and physics."""
+        path = self.folder / "run.json"
+        if not path.exists():
+            raise InputError(f"{self.folder}: the run is incomplete: stage report has not written run.json; "
+                             "run `smcog run` on it again to finish")
+        return json.loads(path.read_text())
+
+    def __repr__(self):
+        return f"open_run({str(self.folder)!r})"
+
+
+def open_run(folder):
+    """The tables of run folder ``folder`` (see :class:`Run`)."""
+    return Run(folder)

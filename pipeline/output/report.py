@@ -1,0 +1,235 @@
+"""Stage 8, report: one self-contained HTML page (``report.html``, opens offline) and its
+PNG figures, for a tooling engineer to inspect a design.
+
+* Fig. 6: the boundary band of every part (every figure is :mod:`pipeline.output.figures`'s);
+* Fig. 7: the VBQM distribution of every part with the search window;
+* Fig. 8: every chosen grasp in 3D on every part it serves: clamp positions and axes;
+* the design table: contacts and axes in the gripper frame, and per part and clamp the
+  distance error, the axis angle, the approach direction and whether that clamp needs a
+  rotary degree of freedom (computed by the design stage, :func:`pipeline.design.gripper.approaches`).
+
+Figures are embedded as data URIs: the page needs no network and no other file.
+"""
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..core import store
+from ..design import gripper
+from ..join import descent
+from . import figures, viewer
+
+
+def clamp_table(doc):
+    """Rows of the design table: one per grasp, part and clamp (approach directions and
+    rotary DoF come from the design, :func:`pipeline.design.gripper.approaches`)."""
+    rows = []
+    for gi, g in enumerate(doc["grasps"]):
+        for k in range(len(g["contacts"])):
+            for name, pl in g["placements"].items():
+                rows.append({
+                    "grasp": gi, "clamp": k, "part": name, "window_source": pl["window_source"],
+                    "level": pl.get("level", 0),
+                    "contact": g["contacts"][k], "axis": g["axes"][k],
+                    "distance_error": gripper.clamp_distance_error(pl["distance_error"], k, len(g["contacts"])), "axis_angle_deg": pl["axis_angle_deg"][k],
+                    "approach": pl["approach"][k], "approach_spread_deg": g["approach_spread_deg"][k],
+                    "rotary_dof": g["rotary_dof"][k],
+                    "clamp_load_n": pl["clamp_load_n"][k] if pl.get("clamp_load_n") else None,
+                    "position_error_mm": pl["position_error_mm"][k] if "position_error_mm" in pl else None,
+                })
+    return rows
+
+
+def physics_rows(g):
+    """Per placement of a grasp: its physics (:mod:`pipeline.design.physics`)."""
+    return [{"part": name, "mass (kg)": pl["mass_kg"], "thickness (mm)": pl["thickness_mm"],
+             "epsilon": pl["epsilon"] if not pl["epsilon_reason"] else f"0 ({pl['epsilon_reason']})",
+             "largest clamp load (N)": max(pl["clamp_load_n"]) if pl["clamp_load_n"] else pl["load_reason"],
+             "worst acceleration": pl["load_direction"], "safety factor": pl["safety_factor"],
+             "sag (mm)": pl["sag_mm"], "largest position error (mm)": max(pl["position_error_mm"]),
+             "sag model": pl["sag_model"]}
+            for name, pl in g["placements"].items()]
+
+
+def _img(path, alt):
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
+    return html.escape(str(v))
+
+
+def _table(rows, columns):
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = "".join("<tr>" + "".join(f"<td>{_fmt(r[c])}</td>" for c in columns) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+PHYSICS_NOTE = ("<p>Physics (pipeline/design/physics.py): epsilon is the Ferrari-Canny L1 quality of the clamps' "
+                "linearised bilateral friction cones (wrench torques over the part's radius); a clamp's load is "
+                "the normal force its jaws press with to hold the part's weight plus physics.acceleration_g in "
+                "the worst axis direction of the gripper frame, the load distribution minimising the largest "
+                "(linear program); safety factor = physics.clamp_force_n / the largest load; sag is the "
+                "largest deflection under the part's own weight (Kirchhoff plate, Morley elements), each clamp "
+                "holding a pad of physics.pad_radius_mm; position error is each contact's distance after the "
+                "best-fit rigid alignment of the part's contacts onto the gripper's.</p>")
+
+CHECK = """<script>
+// self-check for headless browsers: every figure decoded, no script error
+window.addEventListener("error", function () {
+  document.body.dataset.errors = String(Number(document.body.dataset.errors || 0) + 1); });
+window.addEventListener("load", function () {
+  var imgs = Array.from(document.images);
+  document.body.dataset.images = String(imgs.length);
+  document.body.dataset.loaded = String(imgs.filter(function (i) {
+    return i.complete && i.naturalWidth > 0; }).length);
+  document.body.dataset.errors = document.body.dataset.errors || "0"; });
+</script>"""
+
+# the page may load nothing: every script, style and image is inline (a data URI)
+CSP = ("<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline'; "
+       "style-src 'unsafe-inline'; img-src data:\">")
+
+STYLE = """<style>
+body { font: 14px/1.4 sans-serif; margin: 1.5em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 12px; }
+th, td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
+th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
+img { max-width: 100%; margin: 0.3em 0; } .warn { color: #b2182b; }
+.viewer { width: 100%; max-width: 1000px; height: 520px; border: 1px solid #ccc; } .toggles label { margin-right: 1em; }
+section { border-top: 1px solid #ddd; margin-top: 1.5em; }
+</style>"""
+
+
+def _descent_section(d):
+    """How far below the window the search went (pipeline.descent), one row per level."""
+    if not d.get("enabled"):
+        return ("<section><h2>Search below the window</h2><p>Off (descent.enabled = false): the search "
+                "kept the paper's single window.</p></section>")
+    if not d.get("ran"):
+        return ("<section><h2>Search below the window</h2><p>Not needed: the window holds a grasp "
+                "common to all parts.</p></section>")
+    rows = [{"level": v["level"], "leader Q from": v["q_hi"], "leader Q to": v["q_lo"], "cells": v["cells"],
+             **{f"{p}: kept / compatible": f"{v['candidates'][p]:,} / {v['compatible'][p]:,}" for p in v["candidates"]},
+             "seconds": v["seconds"], "join seconds": v["join_seconds"], "common": v["common"]}
+            for v in d["levels"]]
+    exact = ("Every compatible grasp was kept, so the statement is exact." if d["exact"] else
+             "Cells held more compatible grasps than descent.per_cell keeps; the best of each "
+             "were searched.")
+    return (f"<section><h2>Search below the window</h2><p>Led by {html.escape(d['leader'])} (the fewest "
+            f"candidates in the window): {len(d['levels'])} levels, down to Q = {d['lowest_q']:.4g}; "
+            f"{html.escape(descent.verdict(d))}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
+
+
+def write(out, loaded, result, doc):
+    """Write ``out/report.html`` and the Fig. 7 and Fig. 8 PNGs; return the report path.
+
+    Parameters
+    ----------
+    out : Path
+        The run folder (its Parquet tables and boundary figures are read).
+    loaded : list of pipeline.parts.Part
+    result : dict
+        The run summary.
+    doc : dict
+        The design document.
+    """
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    by_name = {p.name: p for p in loaded}
+    table = pq.read_table(out / "quality" / "histogram.parquet")
+    hist = {c: table[c].to_numpy(zero_copy_only=False) for c in table.column_names}
+    windows = {r["part"]: r for r in pq.read_table(out / "quality" / "windows.parquet").to_pylist()}
+    parts_rows = pq.read_table(out / "parts.parquet").to_pylist()
+    deflection = None
+    if (out / "deflection.parquet").exists():
+        t = pq.read_table(out / "deflection.parquet")
+        deflection = {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
+    sections = []
+    title = ("common grasp for all parts" if result["common"] else
+             f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
+    warn = "".join(f'<p class="warn">warning: {html.escape(w)}</p>' for w in result.get("warnings", []))
+    sections.append(f"<h1>smcog run: {html.escape(title)}</h1>{warn}"
+                    f"<p>{len(loaded)} parts; window Q_min = {result['window']['q_min']:.4g}, "
+                    f"Q_max = {result['window']['q_max']:.4g}; {result['verified_placements']} placements "
+                    f"verified; {result['seconds']['total']:.1f} s.</p>")
+    if doc["grasps"]:
+        bands = {}
+        for p in loaded:
+            f = out / "boundary" / store.part_dir(p.name) / "data.parquet"
+            if f.exists():
+                bands[p.name] = pq.read_table(f, columns=["face"])["face"].to_numpy()
+        overlays = []
+        for gi in range(len(doc["grasps"])):
+            path = out / "figures" / "overlay" / f"grasp-{gi}.png"
+            figures.overlay_figure(doc, by_name, gi, path)
+            overlays.append(_img(path, f"overlay of grasp {gi}"))
+        sections.append(viewer.section(doc, by_name, bands)
+                        + "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
+                        + "".join(overlays) + "</section>")
+    sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
+        "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
+        "t_junction_edges", "components", "units"]) + "</section>")
+    rows = clamp_table(doc) if doc["grasps"] else []
+    if doc["grasps"]:
+        html_g = []
+        for gi, g in enumerate(doc["grasps"]):
+            mine = [r for r in rows if r["grasp"] == gi]
+            contacts = [{"clamp": k, "contact (mm)": g["contacts"][k], "axis": g["axes"][k],
+                         "approach spread (deg)": next(r["approach_spread_deg"] for r in mine if r["clamp"] == k),
+                         "rotary DoF needed": next(r["rotary_dof"] for r in mine if r["clamp"] == k)}
+                        for k in range(len(g["contacts"]))]
+            html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
+                          + _table(contacts, list(contacts[0])) + _table(mine, [
+                              "part", "window_source", "level", "clamp", "distance_error", "axis_angle_deg", "approach",
+                              "approach_spread_deg", "rotary_dof", "clamp_load_n", "position_error_mm"]))
+            if "epsilon" in next(iter(g["placements"].values())):
+                phys = physics_rows(g)
+                html_g.append("<h4>Physics per part</h4>" + _table(phys, list(phys[0])))
+            for name, pl in g["placements"].items():
+                path = out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png"
+                figures.grasp_figure(by_name[name], pl, gi, path)
+                html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
+                if deflection is not None:
+                    mine = (deflection["grasp"] == gi) & (deflection["part"] == name)
+                    if mine.any() and pl["sag_mm"] is not None:
+                        path = out / "figures" / "sag" / f"{gi}-{store.part_name(name)}.png"
+                        figures.deflection_figure(by_name[name], pl, {c: v[mine] for c, v in deflection.items()}, gi, path)
+                        html_g.append(_img(path, f"sag of grasp {gi} on {name}"))
+        sections.append("<section><h2>Design (gripper frame, mm)</h2>"
+                        "<p>Approach: the direction, in the gripper frame, from which each clamp slides "
+                        f"onto the sheet edge on that part. A clamp whose approach directions spread by more "
+                        f"than {gripper.ROTARY_DEG:.0f} deg over the parts needs a rotary degree of freedom.</p>"
+                        + PHYSICS_NOTE
+                        + "".join(html_g) + "</section>")
+    fig6, fig7 = [], []
+    for p in loaded:
+        b = figures.boundary_path(out, p.name)
+        if b.exists():
+            fig6.append(f"<h4>{html.escape(p.name)}</h4>" + _img(b, f"boundary band of {p.name}"))
+        if p.name in windows:
+            path = out / "figures" / "quality" / f"{store.part_name(p.name)}.png"
+            mine = hist["part"] == p.name
+            figures.quality_figure(p.name, {c: v[mine] for c, v in hist.items()}, windows[p.name], path)
+            fig7.append(f"<h4>{html.escape(p.name)}</h4>" + _img(path, f"VBQM distribution of {p.name}"))
+    sections.append("<section><h2>Boundary bands (Fig. 6)</h2>" + "".join(fig6) + "</section>")
+    sections.append("<section><h2>VBQM distributions and the window (Fig. 7)</h2>" + "".join(fig7) + "</section>")
+    sections.append("<section><h2>Window per part</h2>" + _table(list(windows.values()), [
+        "part", "boundary_triangles", "q_max_part", "q_min_part", "window_source", "candidates"]) + "</section>")
+    sections.append(_descent_section(result.get("descent") or {}))
+    page = ("<!doctype html><html><head><meta charset=\"utf-8\">" + CSP + "<title>smcog report</title>" + STYLE
+            + "</head><body>" + "".join(sections) + CHECK + "</body></html>")
+    store.write_text(page, out / "report.html")
+    store.write_text(json.dumps(rows, indent=1), out / "figures" / "clamps.json")
+    return out / "report.html"
+

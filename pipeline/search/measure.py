@@ -1,0 +1,122 @@
+"""The pieces every enumeration kernel shares (:mod:`pipeline.search.triples`,
+:mod:`pipeline.search.subsets`, :mod:`pipeline.search.cells`): the measure and validity of
+one triple, the squared coordinate differences of a pair, the bounding boxes of sorted
+points that the branch and bound prunes with, and the pairing of rows that balances the
+parallel loops.
+
+A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
+near-collinear: the height onto its longest side is ``>= height_ratio`` times that side.
+Both tests use squared side lengths only.
+
+Measures (``measure``, :data:`pipeline.core.config.MEASURES`): 0 = ``paper``, eq. (2), the
+norm of the per-axis population variances; 1 = ``trace``, their sum (rotation invariant:
+sum of squared sides / 9).
+"""
+import numpy as np
+from numba import njit
+
+# LLVM fast-math flags of the kernels: contraction (fused multiply-add), reassociation,
+# reciprocals and signed zeros, but not nnan / ninf (the kernels use np.inf as "no
+# value" and compare against it, so the compiler may not assume it away) nor afn.
+FASTMATH = {"contract", "reassoc", "arcp", "nsz"}
+BLOCK = 16      # third contacts are tested in blocks of consecutive (sorted) points
+SLACK = 1e-9    # bounds are compared with this relative slack, so float rounding of a
+                # bound can only keep a triple in the loop, never prune one
+
+
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def triple_measure(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure):
+    """Return the measure of triple (i, j, k), or -1.0 when it is not valid.
+
+    ``ax, ay, az`` are the squared coordinate differences of the pair (i, j).
+    """
+    dxik = x[i] - x[k]
+    dyik = y[i] - y[k]
+    dzik = z[i] - z[k]
+    dxjk = x[j] - x[k]
+    dyjk = y[j] - y[k]
+    dzjk = z[j] - z[k]
+    bx = dxik * dxik
+    by = dyik * dyik
+    bz = dzik * dzik
+    cx = dxjk * dxjk
+    cy = dyjk * dyjk
+    cz = dzjk * dzjk
+    a = ax + ay + az
+    b = bx + by + bz
+    c = cx + cy + cz
+    if b < spacing2 or c < spacing2:
+        return -1.0
+    # 16 area^2 from squared sides; height/longest = 2 area / L^2
+    a16 = 2.0 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
+    lmax = max(a, max(b, c))
+    if a16 < 4.0 * height2 * lmax * lmax:
+        return -1.0
+    if measure == 1:
+        return (a + b + c) * (1.0 / 9.0)
+    vx = (ax + bx + cx) * (1.0 / 9.0)
+    vy = (ay + by + cy) * (1.0 / 9.0)
+    vz = (az + bz + cz) * (1.0 / 9.0)
+    return np.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def pair_squares(x, y, z, i, j):
+    dx = x[i] - x[j]
+    dy = y[i] - y[j]
+    dz = z[i] - z[j]
+    return dx * dx, dy * dy, dz * dz
+
+
+@njit(cache=True)
+def is_sorted(x):
+    for k in range(1, x.shape[0]):
+        if x[k] < x[k - 1]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def suffix_boxes(x, y, z):
+    """Row j: the bounding box of points j+1..n-1 (every k the loops pair with j)."""
+    n = x.shape[0]
+    lo = np.full((n + 1, 3), np.inf)
+    hi = np.full((n + 1, 3), -np.inf)
+    for j in range(n - 1, 0, -1):
+        lo[j - 1, 0] = min(lo[j, 0], x[j])
+        lo[j - 1, 1] = min(lo[j, 1], y[j])
+        lo[j - 1, 2] = min(lo[j, 2], z[j])
+        hi[j - 1, 0] = max(hi[j, 0], x[j])
+        hi[j - 1, 1] = max(hi[j, 1], y[j])
+        hi[j - 1, 2] = max(hi[j, 2], z[j])
+    return lo, hi
+
+
+@njit(cache=True)
+def block_boxes(x, y, z):
+    """Row b: the bounding box of points b * BLOCK .. (b + 1) * BLOCK - 1."""
+    n = x.shape[0]
+    nb = (n + BLOCK - 1) // BLOCK
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for k in range(n):
+        b = k // BLOCK
+        lo[b, 0] = min(lo[b, 0], x[k])
+        lo[b, 1] = min(lo[b, 1], y[k])
+        lo[b, 2] = min(lo[b, 2], z[k])
+        hi[b, 0] = max(hi[b, 0], x[k])
+        hi[b, 1] = max(hi[b, 1], y[k])
+        hi[b, 2] = max(hi[b, 2], z[k])
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def row_of(t, side, n):
+    if side == 0:
+        return t
+    i = n - 1 - t
+    if i == t:
+        return -1
+    return i

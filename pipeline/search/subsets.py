@@ -1,0 +1,370 @@
+"""numba kernels that enumerate every n-subset (n = 4..6 clamps) of a part's boundary
+triangles by branch and bound: the n-clamp counterparts of :mod:`pipeline.search.triples`'
+max, histogram, fill and sample passes (n = 3 keeps its own tuned triple loops).
+
+For n contacts and one axis the sum of squared pairwise differences is
+``P = sum_{p<q} (x_p - x_q)^2`` and the population variance ``var = P / n^2``. Measures
+(``measure``): 0 = ``paper``, eq. (2), ``sqrt(var_x^2 + var_y^2 + var_z^2)``; 1 =
+``trace``, ``var_x + var_y + var_z`` (for n = 3 both equal :mod:`pipeline.search.triples`').
+
+The search walks subsets ``i_0 < i_1 < ... < i_{n-1}`` depth first, rows of ``i_0`` in
+parallel (paired ``t`` with ``n-1-t`` as the triple loops do). A prefix of ``l``
+contacts with per-axis mean ``mu`` and pair sum ``P_l`` is completed by ``r`` contacts
+``u_k`` of a box ``[lo, hi]``::
+
+    P = P_l + r P_l / l + l sum_k (u_k - mu)^2 + sum_{k<k'} (u_k - u_k')^2
+
+* **upper bound**: ``P`` is convex in each ``u_k``, so its maximum over the box puts
+  every new contact at ``lo`` or ``hi``; only how many sit at ``lo`` matters, so the
+  ``r + 1`` splits (times two for a next contact in a block box of its own) are tried;
+* **lower bound**: ``P`` is jointly convex and symmetric in the ``u_k``, so its minimum
+  puts them all at one value, ``mu`` clamped to ``[lo, hi]``.
+
+Per axis these are exact; the measure's bound combines the three. A prefix is skipped
+when its bound is below the range searched (or its lower bound above it); the next
+contact is tried in blocks of :data:`pipeline.search.measure.BLOCK` consecutive sorted points,
+each block bounded by its own box (the next contact) and the suffix box (the rest).
+Points sorted along column 0 stop the walk at a contact further than ``sqrt(2 n v)``
+from the first along x (``var_x >= R^2 / (2 n)`` for a range ``R``).
+
+A subset is *valid* when every pair of contacts is ``>= spacing`` apart and some triple
+of it is not near-collinear: its height onto its longest side is ``>= height_ratio``
+times that side (Theorem 2 needs three non-collinear contacts; the best-conditioned
+triple decides).
+"""
+import numpy as np
+from numba import njit, prange
+
+from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_of, suffix_boxes
+
+MODE_MAX, MODE_COUNT, MODE_FILL = 0, 1, 2
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _axis_max(p_l, l, mu, e_lo, e_hi, r1, lo, hi):
+    """Largest pair sum over a next contact ``e`` in ``[e_lo, e_hi]`` and ``r1`` more in
+    ``[lo, hi]`` (module docstring: every contact at an end of its box)."""
+    best = -np.inf
+    base = p_l + (1 + r1) * p_l / l
+    for side in range(2):
+        e = e_lo if side == 0 else e_hi
+        de = e - mu
+        if r1 == 0:                     # (the rest's box may be empty: no inf * 0)
+            best = max(best, base + l * de * de)
+            continue
+        dl = lo - mu
+        dh = hi - mu
+        for m in range(r1 + 1):
+            k = r1 - m
+            v = (base + l * (de * de + m * dl * dl + k * dh * dh)
+                 + m * (e - lo) * (e - lo) + k * (e - hi) * (e - hi) + m * k * (hi - lo) * (hi - lo))
+            best = max(best, v)
+    return best
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _axis_min(p_l, l, mu, r, lo, hi):
+    """Smallest pair sum over ``r`` new contacts in ``[lo, hi]`` (all at ``mu`` clamped)."""
+    t = min(max(mu, lo), hi)
+    return p_l + r * p_l / l + l * r * (t - mu) * (t - mu)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _measure(px, py, pz, inv, measure):
+    """The measure from the three pair sums (``inv = 1 / n^2``)."""
+    vx = px * inv
+    vy = py * inv
+    vz = pz * inv
+    if measure == 1:
+        return vx + vy + vz
+    return np.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _bounds(P, mu, l, nc, elo, ehi, r1, slo, shi, llo, lhi, measure):
+    """Upper and lower bound of the measure of a prefix of ``l`` contacts completed by a
+    next contact in box ``elo..ehi`` and ``r1`` more in ``slo..shi`` (the lower bound
+    uses ``llo..lhi``, a box holding all of them)."""
+    inv = 1.0 / (nc * nc)
+    ux = _axis_max(P[l, 0], l, mu[l, 0], elo[0], ehi[0], r1, slo[0], shi[0])
+    uy = _axis_max(P[l, 1], l, mu[l, 1], elo[1], ehi[1], r1, slo[1], shi[1])
+    uz = _axis_max(P[l, 2], l, mu[l, 2], elo[2], ehi[2], r1, slo[2], shi[2])
+    lx = _axis_min(P[l, 0], l, mu[l, 0], r1 + 1, llo[0], lhi[0])
+    ly = _axis_min(P[l, 1], l, mu[l, 1], r1 + 1, llo[1], lhi[1])
+    lz = _axis_min(P[l, 2], l, mu[l, 2], r1 + 1, llo[2], lhi[2])
+    return _measure(ux, uy, uz, inv, measure), _measure(lx, ly, lz, inv, measure)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _non_collinear(d2, nc, height2):
+    """Some triple of the subset has height / longest side >= sqrt(height2)."""
+    for a in range(nc):
+        for b in range(a + 1, nc):
+            for c in range(b + 1, nc):
+                s1 = d2[b, a]
+                s2 = d2[c, a]
+                s3 = d2[c, b]
+                a16 = 2.0 * (s1 * s2 + s2 * s3 + s3 * s1) - (s1 * s1 + s2 * s2 + s3 * s3)
+                lmax = max(s1, max(s2, s3))
+                if a16 >= 4.0 * height2 * lmax * lmax:
+                    return True
+    return False
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, top, reach2, mode,
+          v_lo, scale, nbins, bin_lo, hist, subsets, values, w, end):
+    """Every valid subset with first contact ``i`` and measure in ``[cut, top]``, by mode:
+    ``MODE_MAX`` returns the largest measure (``cut`` rises with it); ``MODE_COUNT`` adds
+    each to ``hist[i, bin]``; ``MODE_FILL`` writes those of bin ``>= bin_lo`` into rows
+    ``w..end-1`` of ``subsets`` and ``values`` and returns the next free row."""
+    n = x.shape[0]
+    nb = blo.shape[0]
+    idx = np.empty(nc, dtype=np.int64)
+    cur = np.empty(nc, dtype=np.int64)
+    first = np.empty(nc, dtype=np.int64)    # the first candidate tried since the level began
+    P = np.zeros((nc + 1, 3))
+    mu = np.zeros((nc + 1, 3))
+    d2 = np.zeros((nc, nc))
+    elo = np.empty(3)
+    ehi = np.empty(3)
+    rlo = np.empty(3)
+    rhi = np.empty(3)
+    inv = 1.0 / (nc * nc)
+    best = cut
+    idx[0] = i
+    P[1, 0] = 0.0
+    P[1, 1] = 0.0
+    P[1, 2] = 0.0
+    mu[1, 0] = x[i]
+    mu[1, 1] = y[i]
+    mu[1, 2] = z[i]
+    level = 1
+    cur[1] = i + 1
+    first[1] = i + 1
+    while level >= 1:
+        if mode == MODE_FILL and w >= end:
+            break
+        j = cur[level]
+        rest = nc - 1 - level               # contacts still to place after this one
+        if j > n - 1 - rest:
+            level -= 1
+            continue
+        if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
+            level -= 1
+            continue
+        low = best * (1.0 - SLACK) if mode == MODE_MAX else cut
+        if j % BLOCK == 0 or j == first[level]:
+            # the block of j: a next contact in its box, the rest after j
+            b = j // BLOCK
+            b_end = min(n, (b + 1) * BLOCK)
+            for a in range(3):
+                elo[a] = blo[b, a]
+                ehi[a] = bhi[b, a]
+                rlo[a] = min(slo[j, a], blo[b, a])
+                rhi[a] = max(shi[j, a], bhi[b, a])
+            ub, lb = _bounds(P, mu, level, nc, elo, ehi, rest, slo[j], shi[j], rlo, rhi, measure)
+            if ub < low or lb > top:
+                cur[level] = b_end
+                continue
+        cur[level] = j + 1
+        # contact j against the prefix: spacing, pair sums
+        ok = True
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for m in range(level):
+            p = idx[m]
+            dx = x[j] - x[p]
+            dy = y[j] - y[p]
+            dz = z[j] - z[p]
+            s = dx * dx + dy * dy + dz * dz
+            if s < spacing2:
+                ok = False
+                break
+            d2[level, m] = s
+            ax += dx * dx
+            ay += dy * dy
+            az += dz * dz
+        if not ok:
+            continue
+        l1 = level + 1
+        P[l1, 0] = P[level, 0] + ax
+        P[l1, 1] = P[level, 1] + ay
+        P[l1, 2] = P[level, 2] + az
+        mu[l1, 0] = (level * mu[level, 0] + x[j]) / l1
+        mu[l1, 1] = (level * mu[level, 1] + y[j]) / l1
+        mu[l1, 2] = (level * mu[level, 2] + z[j]) / l1
+        idx[level] = j
+        if rest == 0:
+            v = _measure(P[nc, 0], P[nc, 1], P[nc, 2], inv, measure)
+            if mode == MODE_MAX:
+                if v > best and _non_collinear(d2, nc, height2):
+                    best = v
+                continue
+            if v < v_lo or v > top / (1.0 + SLACK):
+                continue
+            if not _non_collinear(d2, nc, height2):
+                continue
+            bb = min(np.int64((v - v_lo) * scale), nbins - 1)
+            if mode == MODE_COUNT:
+                hist[i, bb] += 1
+            elif bb >= bin_lo:
+                for m in range(nc):
+                    subsets[w, m] = idx[m]
+                values[w] = v
+                w += 1
+                if w >= end:
+                    break
+            continue
+        # descend if the completions of the new prefix can reach the range
+        ub, lb = _bounds(P, mu, l1, nc, slo[j], shi[j], rest - 1, slo[j], shi[j], slo[j], shi[j], measure)
+        low = best * (1.0 - SLACK) if mode == MODE_MAX else cut
+        if ub < low or lb > top:
+            continue
+        level = l1
+        cur[level] = j + 1
+        first[level] = j + 1
+    if mode == MODE_MAX:
+        return best, w
+    return 0.0, w
+
+
+@njit(cache=True)
+def _columns(points):
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    slo, shi = suffix_boxes(x, y, z)
+    blo, bhi = block_boxes(x, y, z)
+    return x, y, z, slo, shi, blo, bhi
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def max_pass(points, nc, spacing, height_ratio, measure, seed):
+    """Largest measure of a valid ``nc``-subset (``-1.0`` when none); ``seed`` is a value no
+    larger than the answer (a valid subset's measure, or -1)."""
+    n = points.shape[0]
+    x, y, z, slo, shi, blo, bhi = _columns(points)
+    row_max = np.full(max(n, 1), -1.0)
+    none2 = np.zeros((1, 1), dtype=np.uint32)
+    sub = np.zeros((1, nc), dtype=np.int32)
+    val = np.zeros(1)
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            best, _ = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+                            measure, seed, np.inf, np.inf, MODE_MAX, 0.0, 1.0, 1, 0, none2, sub, val, 0, 0)
+            row_max[i] = best
+    return row_max.max()
+
+
+def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, progress=None, chunks=16):
+    """Count every valid ``nc``-subset with measure in ``[v_lo, v_hi]`` into per-row bins
+    (as :func:`pipeline.search.triples.histogram_pass`: row = first contact).
+
+    Returns
+    -------
+    hist : (n, nbins) uint32
+    """
+    n = points.shape[0]
+    hist = np.zeros((n, nbins), dtype=np.uint32)
+    pairs = (n + 1) // 2
+    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    for t0, t1 in zip(edges[:-1], edges[1:]):
+        _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
+        if progress is not None:
+            progress(min(n, 2 * int(t1)), n)
+    return hist
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
+    n = points.shape[0]
+    x, y, z, slo, shi, blo, bhi = _columns(points)
+    top = v_hi * (1.0 + SLACK)
+    reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
+    scale = nbins / (v_hi - v_lo)
+    sub = np.zeros((1, nc), dtype=np.int32)
+    val = np.zeros(1)
+    for t in prange(t0, t1):
+        for side in range(2):
+            i = row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio, measure,
+                  v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0)
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets):
+    """Write every valid ``nc``-subset of bin ``>= bin_lo`` with measure ``<= v_hi`` (as
+    :func:`pipeline.search.triples.fill_pass`; ``offsets`` from the histogram's counts).
+
+    Returns
+    -------
+    subsets : (offsets[-1], nc) int32
+        Point indices, ascending.
+    values : (offsets[-1],) float64
+    counts : (n,) int64
+    """
+    n = points.shape[0]
+    x, y, z, slo, shi, blo, bhi = _columns(points)
+    total = offsets[n]
+    subsets = np.empty((total, nc), dtype=np.int32)
+    values = np.empty(total, dtype=np.float64)
+    counts = np.zeros(n, dtype=np.int64)
+    scale = nbins / (v_hi - v_lo)
+    v_cut = v_lo + bin_lo / scale
+    cut = v_cut * (1.0 - SLACK) - 1e-300
+    top = v_hi * (1.0 + SLACK)
+    reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
+    hist = np.zeros((1, 1), dtype=np.uint32)
+    for t in prange((n + 1) // 2):
+        for side in range(2):
+            i = row_of(np.int64(t), side, np.int64(n))
+            if i < 0 or offsets[i] == offsets[i + 1]:
+                continue
+            _, w = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+                         measure, cut, top, reach2, MODE_FILL, v_lo, scale, nbins, bin_lo, hist, subsets,
+                         values, offsets[i], offsets[i + 1])
+            counts[i] = w - offsets[i]
+    return subsets, values, counts
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def sample_pass(points, idx, spacing, height_ratio, measure):
+    """Measure of each given subset ``idx (s, nc) int64`` (any order), -1.0 when not valid
+    (a repeated contact is not valid)."""
+    nc = idx.shape[1]
+    out = np.empty(idx.shape[0])
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    inv = 1.0 / (nc * nc)
+    for r in prange(idx.shape[0]):
+        d2 = np.zeros((nc, nc))
+        px = 0.0
+        py = 0.0
+        pz = 0.0
+        ok = True
+        for a in range(nc):
+            for b in range(a):
+                p = idx[r, a]
+                q = idx[r, b]
+                dx = points[p, 0] - points[q, 0]
+                dy = points[p, 1] - points[q, 1]
+                dz = points[p, 2] - points[q, 2]
+                s = dx * dx + dy * dy + dz * dz
+                if p == q or s < spacing2:
+                    ok = False
+                d2[a, b] = s
+                px += dx * dx
+                py += dy * dy
+                pz += dz * dz
+        if ok and _non_collinear(d2, nc, height2):
+            out[r] = _measure(px, py, pz, inv, measure)
+        else:
+            out[r] = -1.0
+    return out
