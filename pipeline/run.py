@@ -310,8 +310,8 @@ def _matches_back(ctx, record):
 def _cover(ctx):
     ctx.before_writing()
     con = ctx.con()
-    cover.searched_view(con, ctx.join["searched"], ctx.descent.get("leader"))
-    store.write_table(cover.served(con).arrow(), ctx.out / "cover.parquet")
+    store.write_table(cover.served(con, ctx.join["searched"], ctx.descent.get("leader")).arrow(),
+                      ctx.out / "cover.parquet")
     ctx.chosen = cover.choose(con, ctx.names)
     ranking = rank.empty()
     if ctx.cfg["cover"]["rank"] != "q" and ctx.chosen["grasps"]:

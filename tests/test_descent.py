@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 import trimesh
 
-from pipeline import run
+from pipeline import open_run, run
 from pipeline.core import config
 from pipeline.join import descent
 from pipeline.mesh import examples
@@ -75,7 +75,7 @@ def test_the_descent_is_recorded(descended):
     assert sorted(set(table["level"])) == [lvl["level"] for lvl in levels]
     assert set(table["part"]) == set(result["parts"])
     # each level's candidates are in the candidates table, under their level
-    got = pq.read_table(out / "candidates", partitioning=None).to_pydict()
+    got = open_run(out).candidates.select("part", "level").collect().to_dict(as_series=False)
     for lvl in levels:
         for part, n in lvl["candidates"].items():
             assert sum(1 for p, l in zip(got["part"], got["level"]) if p == part and l == lvl["level"]) == n
@@ -225,7 +225,7 @@ def test_a_descent_killed_mid_level_is_picked_up(descended, flange_family, tmp_p
             "--config", str(ROOT / "configs" / "default.toml")] + [a for b in BASE for a in ("--set", b)]
     killed = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert killed.returncode == -9
-    assert list(out.glob("candidates/*/level-1.parquet"))
+    assert list(out.glob("descent/candidates/*/level-1.parquet"))
     again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     got = json.loads((out / "run.json").read_text())

@@ -114,8 +114,9 @@ def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
     driver.execute("create view candidates as select * from features where view = 0").fetchall()
     sql.script(driver, "match/00_macros")
     p = matches.params(cfg)
-    sql.materialise(driver, "range_refs", "match/range_refs", {"tol": p["tol"], "u": p["u"]})
-    bins = driver.execute(sql.text("match/ranges"), {"ranges": ranges}).fetchall()
+    sql.materialise(driver, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
+    sql.materialise(driver, "match/split/ranges", {"ranges": ranges})
+    bins = driver.execute("select range_id, from_lo, from_hi, refs from ranges order by range_id").fetchall()
     assert len(bins) == ranges
     assert all(a[2] < b[1] for a, b in zip(bins, bins[1:]))      # disjoint, in order
     rows = []

@@ -1,15 +1,29 @@
 """Run the SQL files in ``sql/`` with DuckDB: inputs are registered as views by the
-Python layer, values are bound as parameters, never formatted into the SQL text."""
+Python layer, values are bound as parameters, never formatted into the SQL text.
+
+Each file but a macro file is one ``select`` and creates the table it is named after:
+``sql/match/09_todo.sql`` creates table ``todo`` (:func:`materialise`; the number gives the
+order the steps run in), ``sql/cover/02_cover.sql`` table ``cover``.
+"""
+import re
 from pathlib import Path
 
 import duckdb
 
 SQL_DIR = Path(__file__).resolve().parents[2] / "sql"
+if not SQL_DIR.is_dir():        # an installed package carries its SQL beside it (pyproject.toml)
+    SQL_DIR = Path(__file__).resolve().parents[1] / "sql"
 
 
 def text(name):
-    """The text of ``sql/<name>.sql`` (``name`` may name a sub-folder: ``match/1_members``)."""
+    """The text of ``sql/<name>.sql`` (``name`` may name a sub-folder: ``match/01_members``)."""
     return (SQL_DIR / f"{name}.sql").read_text()
+
+
+def table_of(name):
+    """The table ``sql/<name>.sql`` creates: its file name less the step number
+    (``match/09_todo`` -> ``todo``)."""
+    return re.sub(r"^\d+_", "", name.rsplit("/", 1)[-1])
 
 
 def script(con, name):
@@ -47,17 +61,19 @@ FURTHER = (("further_dist", "double[]"), ("further_chirality", "tinyint[]"),
            ("further_polar", "double[]"), ("further_azimuth", "double[]"), ("further_height", "double[]"))
 
 
-def view_parquet(con, name, path_glob):
-    """Register a Parquet file or glob as view ``name`` (the path is bound, not formatted)."""
-    rel = con.read_parquet(path_glob, hive_partitioning=False)
+def view_parquet(con, name, paths):
+    """Register Parquet files (a path, a glob or a list of paths) as view ``name`` (the
+    paths are bound, not formatted)."""
+    rel = con.read_parquet(paths, hive_partitioning=False)
     rel.create_view(name, replace=True)
     return rel
 
 
-def view_features(con, path_glob):
-    """The features table as view ``features``; a 3-clamp run's files have no further
-    contacts, so the view gives them null list columns (see :mod:`pipeline.features`)."""
-    rel = con.read_parquet(path_glob, hive_partitioning=False)
+def view_features(con, paths):
+    """The features table (Parquet files: a glob or a list) as view ``features``; a 3-clamp
+    run's files have no further contacts, so the view gives them null list columns (see
+    :mod:`pipeline.search.features`)."""
+    rel = con.read_parquet(paths, hive_partitioning=False)
     missing = [f"cast(null as {kind}) as {col}" for col, kind in FURTHER if col not in rel.columns]
     if missing:
         rel = rel.project(", ".join(["*"] + missing))
@@ -65,7 +81,9 @@ def view_features(con, path_glob):
     return rel
 
 
-def materialise(con, table, name, params=None):
-    """``create or replace temp table <table>`` from ``sql/<name>.sql``; returns its row count."""
+def materialise(con, name, params=None):
+    """``create or replace temp table <table>`` from ``sql/<name>.sql``, the table the file
+    is named after (:func:`table_of`); returns its row count."""
+    table = table_of(name)
     con.execute(f'create or replace temp table "{table}" as ' + text(name), params or {}).fetchall()
     return con.execute(f'select count(*) from "{table}"').fetchall()[0][0]

@@ -1,6 +1,7 @@
 """Stage 6, cover: one grasp for all parts, or the fewest grasps that together serve all.
 
-Reads the joined table (every candidate with the parts it serves and its worst-part q).
+Reads the joined table (every candidate with the parts it serves and its worst-part q:
+``sql/cover/``, a table per step).
 A grasp common to all parts wins by the highest worst-part q. Otherwise the exact
 minimum number of grasps covering every part is found by an integer program over the
 distinct part sets (for each set, the grasp with the highest worst-part q stands for it;
@@ -13,23 +14,13 @@ from scipy.optimize import Bounds, LinearConstraint, milp
 from ..core import sql
 
 
-def searched_view(con, searched, leader=None):
-    """View ``searched``: the candidates whose matches the join searched (``all``, or in
-    the join's bounded mode the ``contenders``: the grasps that appear in ``matches``);
-    after a descent (:mod:`pipeline.descent`) the window's and its ``leader``'s."""
-    if leader is not None:
-        con.execute("create or replace temp table searched as select part, candidate, q from candidates "
-                    "where level = 0 or part = $1", [leader]).fetchall()
-    elif searched == "all":
-        con.execute("create or replace temp view searched as select part, candidate, q from candidates").fetchall()
-    else:
-        con.execute("create or replace temp view searched as select part, candidate, q from candidates "
-                    "semi join matches using (part, candidate)").fetchall()
-
-
-def served(con):
-    """Materialise ``sql/cover.sql`` as table ``cover`` (one row per candidate)."""
-    sql.materialise(con, "cover", "cover")
+def served(con, searched, leader=None):
+    """Table ``cover``: every candidate the cover may choose (table ``cover_candidates``: the
+    grasps the join searched, ``searched`` ``all`` or ``contenders``; after a descent,
+    :mod:`pipeline.join.descent`, the window's and its ``leader``'s), the parts it serves
+    and its worst-part q. Reads views ``candidates`` and ``matches``."""
+    sql.materialise(con, "cover/01_cover_candidates", {"searched": searched, "leader": leader})
+    sql.materialise(con, "cover/02_cover")
     return con.table("cover")
 
 
@@ -39,13 +30,11 @@ def part_sets(con):
     Returns
     -------
     list of dict
-        ``parts`` (tuple of names), ``part``, ``candidate``, ``worst_q``; best first.
+        ``parts`` (tuple of names), ``part``, ``candidate``, ``worst_q``; the largest sets
+        first, then the best.
     """
-    rows = con.execute(
-        "select parts, part, candidate, worst_q from cover "
-        "qualify row_number() over (partition by parts order by worst_q desc, part, candidate) = 1 "
-        "order by len(parts) desc, worst_q desc"
-    ).fetchall()
+    sql.materialise(con, "cover/03_part_sets")
+    rows = con.execute("select parts, part, candidate, worst_q from part_sets order by set_order").fetchall()
     return [{"parts": tuple(r[0]), "part": r[1], "candidate": r[2], "worst_q": r[3]} for r in rows]
 
 

@@ -21,7 +21,7 @@ import math
 
 import pyarrow as pa
 
-from ..core import progress
+from ..core import progress, sql
 from . import cover, gripper, physics
 
 
@@ -61,6 +61,12 @@ def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None,
     return out
 
 
+def _candidates(con, common, parts, per_set):
+    """The cover rows a rank evaluates, in order (``sql/cover/rank_candidates.sql``)."""
+    sql.materialise(con, "cover/rank_candidates", {"common": common, "parts": parts, "per_set": per_set})
+    return con.execute("select part, candidate, parts, worst_q from rank_candidates order by rank_order").fetchall()
+
+
 def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
     """Re-choose the cover of :func:`pipeline.design.cover.choose` by ``cover.rank``.
 
@@ -83,20 +89,15 @@ def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
     names = sorted(loaded)
     row = lambda r: {"parts": tuple(r[2]), "part": r[0], "candidate": r[1], "worst_q": r[3]}
     if chosen["common"]:
-        rows = [row(r) for r in con.execute(
-            "select part, candidate, parts, worst_q from cover where n_parts = $1 "
-            "order by worst_q desc, part, candidate limit $2", [len(names), top * len(names)]).fetchall()]
+        rows = [row(r) for r in _candidates(con, True, len(names), top * len(names))]
         done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top, log=log)
         best = max(done, key=lambda d: (d[2], d[0]["worst_q"]))
         grasps = [dict(best[0], rank_value=best[2])]
     else:
         # every part set gets its share of the evaluations, its best grasps by q first
-        n_sets = con.execute("select count(distinct parts) from cover").fetchall()[0][0]
+        n_sets = len(cover.part_sets(con))
         share = max(1, top // max(n_sets, 1))
-        rows = [row(r) for r in con.execute(
-            "select part, candidate, parts, worst_q from cover "
-            "qualify row_number() over (partition by parts order by worst_q desc, part, candidate) <= $1 "
-            "order by worst_q desc, part, candidate", [share * len(names)]).fetchall()]
+        rows = [row(r) for r in _candidates(con, False, len(names), share * len(names))]
         done = _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, top, share, log=log)
         best = {}
         for d in done:          # per part set: its grasp with the best value (ties: higher q)

@@ -226,11 +226,8 @@ def _merge(con):
 
 
 def _best(con):
-    """Keep, per grasp and other part, its best match over the levels joined (the highest
-    match_q; ties: the smaller candidate id, then view)."""
-    con.execute("create or replace temp table kept_matches as select * from kept_matches qualify row_number() "
-                "over (partition by part, candidate, match_part order by match_q desc, match_candidate, "
-                "match_view) = 1").fetchall()
+    """Keep, per grasp and other part, its best match over the levels joined."""
+    sql.materialise(con, "match/descent/kept_matches")
 
 
 def run(con, out, bands, window, cfg, names, log=print):

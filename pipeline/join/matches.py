@@ -8,11 +8,12 @@ lies on the other side of the reference plane (``further_match``). For a referen
 grasp and another part the join gives its best match: the matching member with the
 highest q (ties: the smaller candidate id), or none.
 
-The SQL is ``sql/match/<nn>_<table>.sql``, one file per table it creates, in order
-(``00_macros.sql``: the expressions they share, the exact test among them):
+The SQL is ``sql/match/<nn>_<table>.sql``, one file per table it creates, in the order
+they run (``00_macros.sql``: the expressions they share, the exact test ``exact_match``
+among them):
 
 1. ``members``: every feature view in its sub-cell (side bins of log-width
-   ``u = ln((1 + tol) / (1 - tol)) / matches.bins_per_range``);
+   ``u = ln((1 + tol) / (1 - tol)) / matches.bins_per_range``, :mod:`pipeline.core.rule`);
 2. ``sub_cells``: per occupied sub-cell its member count, best member and axis ranges;
 3. ``refs``: every reference grasp with the bins its range reaches, and its group (the
    grasps of one part that reach the same bins);
@@ -24,14 +25,19 @@ The SQL is ``sql/match/<nn>_<table>.sql``, one file per table it creates, in ord
 7. ``bounds``, 8. ``worst``, 9. ``todo`` (bounded mode): what those summaries prove
    per grasp, and the next grasps to search;
 10. ``probes``: the grasps to search and the parts they reach (axis ranges can rule a
-    part out); 12. ``lists``: per group and other part the members in its union box no
-    worse than ``core_top``, ranked; 13. ``open``, 14. ``hits``, 15. ``still_open``: each
-    probe tests its group's list in doubling rank windows and closes at its first match,
-    which is its best (every better member of its range is earlier in the list);
-    11. ``pending``: the probes for which the core's best members failed the axis test
-    search a second-level list of the members past ``core_top`` the same way;
-16. ``common`` (bounded mode): the exact worst-part q of every searched grasp that serves every part;
+    part out);
+11. ``lists``: per group and other part the members in its union box no worse than
+    ``core_top``, ranked; 12. ``open``, 13. ``hits``, 14. ``still_open``: each probe tests
+    its group's list in doubling rank windows and closes at its first match, which is its
+    best (every better member of its range is earlier in the list);
+15. ``pending``: the probes for which the core's best members failed the axis test; they
+    search a second-level list (steps 11-14 again) of the members past ``core_top``;
+16. ``common`` (bounded mode): every searched grasp that serves every part, with its
+    exact worst-part q;
 17. ``matches``: the best match with its side error and axis angle.
+
+``sql/match/descent/`` holds the descent's inputs to these steps and ``sql/match/split/``
+the split join's ranges.
 
 The work follows the groups and the lists, not the matching pairs: on a flat family,
 where every axis test passes and one grasp matches thousands of near-identical
@@ -50,10 +56,10 @@ Two modes (``matches.mode``):
 
 Both give the same design (``tests/test_matches.py``).
 
-On a Ray cluster (``--ray``, :mod:`pipeline.cluster`) the join is split into disjoint
+On a Ray cluster (``--ray``, :mod:`pipeline.join.split`) the join is split into disjoint
 ranges of the references' first side bin, each prepared in its own DuckDB
-(:func:`prepare_range`); :func:`join` runs the same searches through
-:class:`Searches` or its split counterpart, with the same matches.
+(:func:`prepare_range`); :func:`join` runs the same searches through :class:`Searches` or
+its split counterpart, with the same matches.
 """
 import math
 import time
@@ -136,8 +142,8 @@ def _rounds(con, p, log, level):
     """Open the probes of table ``asked`` on their lists of this level and test ranks in
     doubling windows (1, 2-3, 4-7, ...); every first hit goes to table ``found``."""
     t = time.perf_counter()
-    n_list = sql.materialise(con, "lists", "match/12_lists", {"level": level, "cone_deg": p["cone_deg"]})
-    open_probes = sql.materialise(con, "open", "match/13_open")
+    n_list = sql.materialise(con, "match/11_lists", {"level": level, "cone_deg": p["cone_deg"]})
+    open_probes = sql.materialise(con, "match/12_open")
     asked = _count(con, "asked")
     log(f"matches: level {level}: {asked:,} probes, lists of {n_list:,} members "
         f"({time.perf_counter() - t:.1f} s)")
@@ -145,12 +151,12 @@ def _rounds(con, p, log, level):
     while open_probes:
         hi = lo + width - 1
         tr = time.perf_counter()
-        hits = sql.materialise(con, "hits", "match/14_hits",
+        hits = sql.materialise(con, "match/13_hits",
                                {"lo": lo, "hi": hi, "tol": p["tol"], "cos_cone": p["cos_cone"],
                                 "pos_tol": p["pos_tol"]})
         con.execute("insert into found select * from hits").fetchall()
         store.kill_point(f"matches:level {level} round {rounds + 1}")
-        still = sql.materialise(con, "still_open", "match/15_still_open", {"hi": hi})
+        still = sql.materialise(con, "match/14_still_open", {"hi": hi})
         con.execute("drop table open").fetchall()
         con.execute("alter table still_open rename to open").fetchall()
         dt = time.perf_counter() - tr
@@ -173,11 +179,11 @@ def search(con, p, log, what):
     dict : grasps, per level its probes, list members, rounds and matches; seconds
     """
     t = time.perf_counter()
-    sql.materialise(con, "probes", "match/10_probes", {"cone_deg": p["cone_deg"]})
+    sql.materialise(con, "match/10_probes", {"cone_deg": p["cone_deg"]})
     log(f"matches: {what}: {_count(con, 'todo'):,} grasps")
     con.execute("create or replace temp view asked as select * from probes").fetchall()
     levels = [_rounds(con, p, log, 1)]
-    if sql.materialise(con, "pending", "match/11_pending"):
+    if sql.materialise(con, "match/15_pending"):
         con.execute("create or replace temp view asked as select * from pending").fetchall()
         levels.append(_rounds(con, p, log, 2))
     con.execute("insert into searched select part, candidate from todo").fetchall()
@@ -194,8 +200,10 @@ def serves_all(con, table, parts):
 
 def _best_common(con, others, keep=1):
     """The ``keep``-th highest exact worst-part q among the searched grasps that serve
-    every part (None when fewer do)."""
-    rows = con.execute(sql.text("match/16_common"), {"others": others, "keep": keep}).fetchall()
+    every part (None when fewer do); ``keep`` is 1 when the cover ranks by q, more when it
+    ranks the top grasps by their physics (:func:`keep_common`)."""
+    sql.materialise(con, "match/16_common", {"others": others})
+    rows = con.execute("select worst_q from common order by worst_q desc limit 1 offset $1", [keep - 1]).fetchall()
     return rows[0][0] if rows else None
 
 
@@ -217,15 +225,15 @@ def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS):
     t0 = time.perf_counter()
     register_functions(con)
     sql.script(con, "match/00_macros")
-    n_members = sql.materialise(con, "members", "match/01_members")
+    n_members = sql.materialise(con, "match/01_members")
     if refs_are_members:
         con.execute("create or replace temp view ref_features as select * from members").fetchall()
-    sql.materialise(con, "sub_cells", "match/02_sub_cells")
-    n_refs = sql.materialise(con, "refs", "match/03_refs", {"tol": p["tol"], "u": p["u"],
+    sql.materialise(con, "match/02_sub_cells")
+    n_refs = sql.materialise(con, "match/03_refs", {"tol": p["tol"], "u": p["u"],
                                                             "from_lo": ref_bins[0], "from_hi": ref_bins[1]})
-    n_groups = sql.materialise(con, "groups", "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
-    sql.materialise(con, "group_cells", "match/05_group_cells", {"span": p["span"]})
-    n_reach = sql.materialise(con, "reach", "match/06_reach")
+    n_groups = sql.materialise(con, "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
+    sql.materialise(con, "match/05_group_cells", {"span": p["span"]})
+    n_reach = sql.materialise(con, "match/06_reach")
     log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
         f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
     reset_found(con)
@@ -271,9 +279,9 @@ class Searches:
     def bounds(self):
         """Steps 7-8: table ``worst``; returns its row count."""
         p = self.p
-        sql.materialise(self.con, "bounds", "match/07_bounds",
+        sql.materialise(self.con, "match/07_bounds",
                         {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
-        return sql.materialise(self.con, "worst", "match/08_worst", {"others": self.parts - 1})
+        return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
 
     def search(self, what):
         """Search the grasps of table ``todo`` (see :func:`search`)."""
@@ -281,7 +289,7 @@ class Searches:
 
     def matches(self):
         """Step 17: table ``matches``."""
-        sql.materialise(self.con, "matches", "match/17_matches")
+        sql.materialise(self.con, "match/17_matches")
 
 
 def join(con, feature_files, cfg, log=print, cluster=None):
@@ -339,8 +347,8 @@ def join_levels(con, cfg, part, refs, members, mode, log=print):
     dict : ``searched`` ("all" or "contenders") and the searches' statistics
     """
     p = params(cfg)
-    sql.materialise(con, "member_features", "match/descent_members", {"lo": members[0], "hi": members[1]})
-    sql.materialise(con, "ref_features", "match/descent_refs", {"part": part, "lo": refs[0], "hi": refs[1]})
+    sql.materialise(con, "match/descent/member_features", {"lo": members[0], "hi": members[1]})
+    sql.materialise(con, "match/descent/ref_features", {"part": part, "lo": refs[0], "hi": refs[1]})
     _prepare(con, p, log)
     searches = Searches(con, p, log, _parts(con))
     if mode == "bounded":
@@ -355,7 +363,7 @@ def join_levels(con, cfg, part, refs, members, mode, log=print):
 
 WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "sub_cells", "refs", "range_refs",
                "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
-               "found", "searched")
+               "still_open", "found", "searched", "common", "ranges")
 
 
 def drop_work_tables(con):
@@ -390,7 +398,7 @@ def bounded(con, log, keep, searches):
     search_stats, batch = [], 4096
     while True:
         threshold = best if best is not None else -math.inf
-        if not sql.materialise(con, "todo", "match/09_contenders", {"threshold": threshold, "batch": batch}):
+        if not sql.materialise(con, "match/09_todo", {"threshold": threshold, "batch": batch}):
             break
         search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}"))
         found = _best_common(con, parts - 1, keep)

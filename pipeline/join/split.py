@@ -45,10 +45,8 @@ class JoinRange:
         self.con.execute("create or replace temp table todo as select part, candidate from todo_rows").fetchall()
         self.con.unregister("todo_rows")
         stats = matches.Searches(self.con, self.p, self.log, parts).search(what)
-        found = self.con.sql(
-            "select f.part, f.candidate, f.match_part, f.member_order, m.q as match_q from found as f "
-            "join members as m on m.part = f.match_part and m.member_order = f.member_order").to_arrow_table()
-        return found, stats
+        sql.materialise(self.con, "match/split/range_hits")
+        return self.con.table("range_hits").to_arrow_table(), stats
 
     def write(self, found, path):
         """Step 17 for this range's ``found`` rows, written to ``path`` (atomically)."""
@@ -56,7 +54,7 @@ class JoinRange:
         self.con.execute("create or replace temp table found as "
                          "select part, candidate, match_part, member_order from found_rows").fetchall()
         self.con.unregister("found_rows")
-        sql.materialise(self.con, "matches", "match/17_matches")
+        sql.materialise(self.con, "match/17_matches")
         store.write_table(self.con.table("matches").arrow(), path)
         return path
 
@@ -72,10 +70,11 @@ class RangeSearches:
         t = time.perf_counter()
         self.cluster, self.con, self.log = cluster, con, log
         sql.script(con, "match/00_macros")
-        n_refs = sql.materialise(con, "range_refs", "match/range_refs", {"tol": p["tol"], "u": p["u"]})
+        n_refs = sql.materialise(con, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
         con.execute("create or replace temp view refs as select * from range_refs").fetchall()
         self.parts = con.execute("select count(distinct part) from range_refs").fetchall()[0][0]
-        rows = con.execute(sql.text("match/ranges"), {"ranges": cluster.cpus}).fetchall()
+        sql.materialise(con, "match/split/ranges", {"ranges": cluster.cpus})
+        rows = con.execute("select range_id, from_lo, from_hi, refs from ranges order by range_id").fetchall()
         self.ranges = [(lo, hi) for _, lo, hi, _ in rows]
         actor = cluster.ray.remote(num_cpus=1, max_restarts=cluster.retries, max_task_retries=cluster.retries,
                                    scheduling_strategy="SPREAD")(JoinRange)
@@ -102,12 +101,11 @@ class RangeSearches:
         self.con.execute(f'create or replace temp table "{name}" as select * from range_rows').fetchall()
         self.con.unregister("range_rows")
 
-    def _share(self, table, k):
+    def _share(self, name, k):
+        """Range ``k``'s share of table ``todo`` or ``found`` (``sql/match/split/range_<name>.sql``)."""
         lo, hi = self.ranges[k]
-        return self.con.sql(
-            f'select t.* exclude (from_0) from (select x.*, r.from_0 from "{table}" as x join range_refs as r '
-            "on r.part = x.part and r.candidate = x.candidate) as t where t.from_0 between $lo and $hi",
-            params={"lo": lo, "hi": hi}).to_arrow_table()
+        sql.materialise(self.con, f"match/split/range_{name}", {"lo": lo, "hi": hi})
+        return self.con.table(f"range_{name}").to_arrow_table()
 
     def search(self, what):
         t = time.perf_counter()

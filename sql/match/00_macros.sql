@@ -16,6 +16,8 @@
 -- (chirality -1 against +1, where 0 is a contact within tolerance of the plane).
 -- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
 -- when there is none).
+-- exact_match: the whole exact test of member m against reference r (grasp_match, further_match and
+-- position_ok): the one test every step that proves a match uses.
 -- position_ok: the contacts' position error (position_error, a function the Python layer
 -- registers: the largest contact distance after the best rigid alignment, mm) within
 -- pos_tol, always true when pos_tol is 0 (matches.position_tolerance_mm off), and then
@@ -72,3 +74,15 @@ create or replace temp macro range_low(side, tol, pos_tol) as
     case when pos_tol > 0 then greatest(side * (1 - tol), side - 2 * pos_tol) else side * (1 - tol) end;
 create or replace temp macro range_high(side, tol, pos_tol) as
     case when pos_tol > 0 then least(side * (1 + tol), side + 2 * pos_tol) else side * (1 + tol) end;
+create or replace temp macro exact_match(
+        r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
+        r_dist, r_chirality, r_polar, r_azimuth, r_height,
+        m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
+        m_dist, m_chirality, m_polar, m_azimuth, m_height,
+        tol, cos_cone, pos_tol) as
+    grasp_match(r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
+                m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
+                tol, cos_cone)
+    and further_match(r_dist, r_chirality, r_polar, r_azimuth, m_dist, m_chirality, m_polar, m_azimuth, tol, cos_cone)
+    and position_ok(r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height,
+                    pos_tol);

@@ -2,7 +2,7 @@
 -- match range reaches per side (from_k..to_k) and its group: the references of one part
 -- that reach the same bins share one group_id, so the work per sub-cell is done once per
 -- group, not once per grasp. Only the references whose first side's range starts in bins
--- $from_lo..$from_hi (every one, unless the join is split into ranges, pipeline.cluster).
+-- $from_lo..$from_hi (every one, unless the join is split into ranges, pipeline.join.split).
 -- input view: ref_features (the candidates searched); parameters: $tol, $u, $from_lo, $from_hi
 with reaching as (
     select

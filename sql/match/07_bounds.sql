@@ -8,15 +8,12 @@ select
     r.part, r.candidate, r.q, t.match_part, r.group_id,
     u.q as q_max,
     t.core_top,
-    coalesce(grasp_match(
+    coalesce(exact_match(
         r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
+        r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height,
         k.side_0, k.side_1, k.side_2, k.polar_0, k.azimuth_0, k.polar_1, k.azimuth_1, k.polar_2, k.azimuth_2,
-        $tol, $cos_cone)
-        and further_match(r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth,
-                          k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth,
-                          $tol, $cos_cone)
-        and position_ok(r.side_0, r.side_1, r.side_2, r.further_dist, r.further_height,
-                        k.side_0, k.side_1, k.side_2, k.further_dist, k.further_height, $pos_tol), false) as core_match,
+        k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth, k.further_height,
+        $tol, $cos_cone, $pos_tol), false) as core_match,
     k.q as core_q
 from refs as r
 join reach as t

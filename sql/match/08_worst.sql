@@ -1,4 +1,4 @@
--- matches, step 8, worst (cover mode): per reference grasp that reaches every other part,
+-- matches, step 8, worst (bounded mode): per reference grasp that reaches every other part,
 -- the bounds of its worst-part q (a grasp's worst-part q is its own q or a match's q,
 -- whichever is lower): worst_q_max from q_max, and worst_q_min from the core matches,
 -- known only when the core's best member matches in every other part.

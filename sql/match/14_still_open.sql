@@ -1,4 +1,4 @@
--- matches, step 15 (after a round), still_open: the probes that found no match in this round
+-- matches, step 14 (after a round), still_open: the probes that found no match in this round
 -- and whose list goes on past rank $hi.
 -- input tables: open (this round's open probes), hits; parameter: $hi
 select o.*

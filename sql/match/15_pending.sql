@@ -1,4 +1,4 @@
--- matches, step 11, pending: the probes whose first-level list held no match although
+-- matches, step 15, pending: the probes whose first-level list held no match although
 -- the core was not empty: the core's best members failed this grasp's axis test, so its
 -- best match, if any, is worse than core_top and is searched in the second-level list.
 -- input tables: probes, found

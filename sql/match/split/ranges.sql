@@ -1,4 +1,4 @@
--- matches split into ranges (pipeline.cluster), on the driver, ranges: at most $ranges
+-- matches split into ranges (pipeline.join.split), on the driver, ranges: at most $ranges
 -- disjoint ranges of from_0 (from_lo..from_hi), holding about equal numbers of references.
 -- A range is whole bins, so the grasps of one group (the same bins) are never split.
 -- input table: range_refs; parameter: $ranges
@@ -21,4 +21,3 @@ select
     min(from_0) as from_lo, max(from_0) as from_hi, sum(refs) as refs
 from running
 group by range_id
-order by range_id

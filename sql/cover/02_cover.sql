@@ -1,9 +1,9 @@
--- stage 6, cover: every candidate with the set of parts it serves (its own part plus
--- every part it matches) and its worst-part q.
--- input views: searched (the candidates the join searched), matches
+-- cover, step 2, cover: every candidate the cover may choose with the set of parts it
+-- serves (its own part plus every part it matches) and its worst-part q.
+-- input tables: cover_candidates, matches
 with served as (
     select part, candidate, part as served_part, q
-    from searched
+    from cover_candidates
     union all
     select part, candidate, match_part as served_part, match_q as q
     from matches

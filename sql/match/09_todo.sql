@@ -1,6 +1,6 @@
--- matches, step 9 (cover mode), contenders: the next grasps to search, at most $batch of
--- those not yet searched whose worst-part q can still reach $threshold (the best common
--- grasp known), highest upper bound first.
+-- matches, step 9 (bounded mode), todo: the next grasps to search, the contenders: at most
+-- $batch of those not yet searched whose worst-part q can still reach $threshold (the best
+-- common grasp known), highest upper bound first.
 -- input tables: worst, searched; parameters: $threshold, $batch
 select w.part, w.candidate
 from worst as w

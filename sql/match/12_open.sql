@@ -1,4 +1,4 @@
--- matches, step 13, open: the probes asked at this level with the length of their list
+-- matches, step 12, open: the probes asked at this level with the length of their list
 -- (a probe whose list is empty has no match at this level and is not opened).
 -- input tables: asked, lists
 with lengths as (

@@ -1,4 +1,4 @@
--- matches, step 12, lists: per group and other part of the probes asked at this level,
+-- matches, step 11, lists: per group and other part of the probes asked at this level,
 -- the members inside the group's union box, ranked by member_order. Level 1: members no
 -- worse than core_top (every member when the core is empty); a grasp of the group whose
 -- best match is at least as good as core_top finds it there after every better member
