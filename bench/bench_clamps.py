@@ -98,7 +98,6 @@ def curve(repeat, beta):
     import pyarrow.parquet as pq
 
     from pipeline.core import config
-    from pipeline.mesh import boundary, parts
     from pipeline.search import quality
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -38,7 +38,7 @@ def _epilog(codes):
     return "exit status:\n" + "\n".join(f"  {c}  {m.replace('`', '')}" for c, m in codes)
 
 
-def _parser():
+def parser():
     p = argparse.ArgumentParser(prog="smcog", description="Design one gripper (n sheet-metal clamps) for a family "
                                 "of sheet-metal parts (SM-COG).", epilog=_epilog(EXIT),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -186,7 +186,7 @@ def _nightly(args):
 
 def main(argv=None):
     """The ``smcog`` command; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = parser().parse_args(argv)
     if args.command == "example":
         from .mesh import examples
         for path in examples.write_family(args.folder):

@@ -1,10 +1,13 @@
 """Shared test helpers: random candidate families, the brute-force join and the join
-under test run on the same features."""
+under test run on the same features; a rotation, an OFF writer, the browser."""
 import itertools
 import math
+import os
+import shutil
 
 import numpy as np
 import pyarrow as pa
+import pytest
 
 from pipeline.core import sql, store
 from pipeline.core.geometry import position_errors
@@ -16,8 +19,27 @@ from pipeline.search.candidates import feature_columns
 
 
 def rotation(rng):
+    """A random proper rotation (3, 3)."""
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     return q * np.sign(np.linalg.det(q))
+
+
+def off(vertices, faces):
+    """An OFF mesh file's bytes, coordinates with every float64 digit (STL and trimesh's
+    PLY round to float32); any values, NaN and infinity included."""
+    lines = ["OFF", f"{len(vertices)} {len(faces)} 0"] + [" ".join(repr(float(c)) for c in v) for v in vertices]
+    return ("\n".join(lines + [f"3 {a} {b} {c}" for a, b, c in faces]) + "\n").encode()
+
+
+def chromium():
+    """The Debian chromium's path, or a skip (a failure when SMCOG_REQUIRE_BROWSER is set, as in CI)."""
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        msg = "chromium is not installed (make test installs it with apt-get where it can)"
+        if os.environ.get("SMCOG_REQUIRE_BROWSER"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
 
 
 def family(rng, n_parts=3, per_part=700, flat=False):

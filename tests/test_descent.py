@@ -14,9 +14,8 @@ import trimesh
 
 from pipeline import open_run, run
 from pipeline.core import config
-from pipeline.join import descent
 from pipeline.mesh import examples
-from pipeline.search import cells, quality, triples
+from pipeline.search import cells, triples
 
 ROOT = run.Path(__file__).resolve().parent.parent
 BASE = ["quality.beta=20000"]
@@ -96,10 +95,10 @@ def test_levels_split_or_whole_give_the_same_design(flange_family, tmp_path):
     assert one["descent"]["lowest_q"] == split["descent"]["lowest_q"]
     assert one["candidates"] == split["candidates"]
     assert split["grasps_common_to_all"] == one["grasps_common_to_all"] > 0
-    # and the join's cover mode (the threshold algorithm) gives the same best grasp
-    cover = _run(flange_family, tmp_path / "cover", whole)
+    # and the join's bounded mode (the threshold algorithm) gives the same best grasp
+    _run(flange_family, tmp_path / "bounded", whole)
     worst = [json.loads((tmp_path / r / "design.json").read_text())["grasps"][0]["worst_q"]
-             for r in ("split", "one", "cover")]
+             for r in ("split", "one", "bounded")]
     assert worst[0] == worst[1] == worst[2]
 
 

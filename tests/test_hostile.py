@@ -1,38 +1,58 @@
 """Hostile part names: quotes, SQL fragments, spaces, unicode, leading dashes, dots.
 They are only names: the run works, outputs stay inside the run folder, and the SQL
-session treats them as data."""
+session treats them as data. And bad part files: one clear error naming the file."""
 import io
 import json
 import shutil
 
 import pyarrow.parquet as pq
+import pytest
 
 from pipeline import cli
 from pipeline.mesh import parts
 from pipeline.output import session
 
+from helpers import off
+
 NAMES = ["x'); drop table candidates; --", "-rf plate", "ünï cödé plate", "..dots..plate"]
 
 
-def test_hostile_names(example_family, tmp_path, capsys):
-    family = tmp_path / "family"
+@pytest.fixture(scope="module")
+def hostile_run(example_family, tmp_path_factory):
+    """The example family under hostile names, run once: (family folder, run folder, names)."""
+    tmp = tmp_path_factory.mktemp("hostile")
+    family = tmp / "family"
     family.mkdir()
     for src, name in zip(sorted(example_family.iterdir()), NAMES):
         shutil.copy(src, family / f"{name}.stl")
-    out = tmp_path / "run"
+    out = tmp / "run"
     code = cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"])
-    assert code == 0, capsys.readouterr().err
-    names = NAMES[: len(list(example_family.iterdir()))]
+    return family, out, NAMES[: len(list(example_family.iterdir()))], code
+
+
+def test_hostile_names_get_a_common_grasp(hostile_run):
+    _, out, names, code = hostile_run
+    assert code == 0
     doc = json.loads((out / "design.json").read_text())
     assert sorted(doc["grasps"][0]["parts"]) == sorted(names)
     assert sorted(pq.read_table(out / "parts.parquet")["part"].to_pylist()) == sorted(names)
-    # every output lies inside the run folder, one partition folder per part
-    for f in tmp_path.rglob("*"):
+
+
+def test_hostile_names_write_only_inside_the_run_folder(hostile_run):
+    family, out, _, _ = hostile_run
+    for f in out.parent.rglob("*"):
         if f.is_file() and not f.is_relative_to(family):
             assert f.resolve().is_relative_to(out.resolve()), f
+
+
+def test_hostile_names_get_one_partition_folder_each(hostile_run):
+    _, out, names, _ = hostile_run
     parts_dirs = sorted(p.name for p in (out / "candidates").iterdir())
     assert len(parts_dirs) == len(names) and all("/" not in d for d in parts_dirs)
-    # the SQL session: names are data, the candidates table is still there
+
+
+def test_hostile_names_are_data_in_the_sql_session(hostile_run):
+    _, out, _, _ = hostile_run
     con, _ = session.connect(out)
     buf = io.StringIO()
     session.execute(con, "select part, count(*) from candidates group by part order by part;", buf)
@@ -47,19 +67,13 @@ def _bad(tmp_path, example_family, name, data):
     return family
 
 
-def _off(vertices, faces):
-    lines = ["OFF", f"{len(vertices)} {len(faces)} 0"] + [" ".join(map(str, v)) for v in vertices]
-    return ("\n".join(lines + [f"3 {a} {b} {c}" for a, b, c in faces]) + "\n").encode()
-
-
-import pytest  # noqa: E402
-
 CASES = {
-    "nan coordinates": ("nan.off", _off([[0, 0, 0], [1, 0, float("nan")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
-    "infinite coordinates": ("inf.off", _off([[0, 0, 0], [1, 0, float("inf")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
-    "a single triangle": ("one.off", _off([[0, 0, 0], [100, 0, 0], [0, 100, 0]], [[0, 1, 2]]), "fewer than 3 boundary triangles"),
-    "a vertex that does not exist": ("ghost.off", _off([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 7]]), "notexist"),
-    "truncated PLY": ("cut.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n", "cut.ply"),
+    "nan coordinates": ("nan.off", off([[0, 0, 0], [1, 0, float("nan")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
+    "infinite coordinates": ("inf.off", off([[0, 0, 0], [1, 0, float("inf")], [0, 1, 0]], [[0, 1, 2]]), "NaN or infinity"),
+    "a single triangle": ("one.off", off([[0, 0, 0], [100, 0, 0], [0, 100, 0]], [[0, 1, 2]]), "fewer than 3 boundary triangles"),
+    "a vertex that does not exist": ("ghost.off", off([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 7]]),
+                                     "cannot read mesh: OFF file has a face index outside the range of its vertices"),
+    "truncated PLY": ("cut.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n", "cannot read mesh"),
     "empty STEP": ("void.step", b"", "empty file"),
 }
 
@@ -70,9 +84,7 @@ def test_bad_part_file(example_family, tmp_path, capsys, case):
     family = _bad(tmp_path, example_family, name, data)
     code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
-    assert code == 2 and name in err, err
-    if message != "notexist":
-        assert message in err, err
+    assert code == 2 and name in err and message in err, err
 
 
 def test_same_part_twice(example_family, tmp_path, capsys):
@@ -100,9 +112,7 @@ def test_repairable_mesh_faults(example_family, tmp_path):
     flip = rng.random(len(f)) < 0.5
     f[flip] = f[flip][:, ::-1]                                         # inconsistent winding
     f = np.vstack([f, f[:7][:, [1, 2, 0]], [[f[0, 0], f[0, 1], f[0, 1]]]])   # 7 duplicates, 1 degenerate
-    lines = ["OFF", f"{len(v)} {len(f)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
-    lines += [f"3 {a} {b} {c}" for a, b, c in f]
-    (family / "plate_hole.off").write_text("\n".join(lines) + "\n")
+    (family / "plate_hole.off").write_bytes(off(v, f))
     out = tmp_path / "run"
     assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
     result = json.loads((out / "run.json").read_text())
@@ -149,8 +159,7 @@ def test_a_zero_area_sliver_makes_no_inner_boundary(tmp_path):
             else:
                 faces += [(p, q, r), (p, r, s)]
     path = tmp_path / "grid.off"
-    path.write_text("OFF\n" + f"{len(verts)} {len(faces)} 0\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in verts)
-                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces))
+    path.write_bytes(off(verts, faces))
     part = parts.load(path)
     assert part.topology["boundary_loops"] == 1
     assert part.topology["sliver_triangles"] == 1

@@ -6,14 +6,16 @@ import sys
 
 import pyarrow.parquet as pq
 
-from pipeline import run
+from pipeline import batch, cli, run
 from pipeline.core import config
 from pipeline.mesh import examples
 
 ROOT = run.Path(__file__).resolve().parent.parent
 FAST = ["--set", "quality.beta=20000"]
-sys.path.insert(0, str(ROOT / "jobs"))
-import nightly  # noqa: E402
+
+
+def nightly(*args):
+    return cli.main(["nightly", *args])
 
 
 def _design(out):
@@ -29,7 +31,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
     examples.write_family(broken, ["plate_hole"])
     (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
 
-    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 1
+    assert nightly(str(root), "--out", str(out), "--quiet", *FAST) == 1
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert rows["plates"]["status"] == "designed" and rows["plates"]["grasps"] == 1
     assert rows["plates"]["search"] == "window"        # the window held a common grasp
@@ -37,7 +39,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
 
     # nothing changed: the family is read back, no stage output is rewritten
     stamp = {p: p.stat().st_mtime_ns for p in (out / "plates").rglob("*.parquet")}
-    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 1
+    assert nightly(str(root), "--out", str(out), "--quiet", *FAST) == 1
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert rows["plates"]["status"] == "unchanged"
     assert {p: p.stat().st_mtime_ns for p in (out / "plates").rglob("*.parquet")} == stamp
@@ -45,7 +47,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
     # a part added: the same design as a fresh run over the three parts
     examples.write_family(root / "plates", ["plate_frame"])
     shutil.rmtree(broken)
-    assert nightly.main([str(root), "--out", str(out), "--quiet", *FAST]) == 0
+    assert nightly(str(root), "--out", str(out), "--quiet", *FAST) == 0
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert list(rows) == ["plates"] and rows["plates"]["parts"] == 3
     cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000"])
@@ -55,9 +57,15 @@ def test_nightly_incremental_and_isolated(tmp_path):
 
 
 def test_search_depth_says_how_far_the_search_went():
-    assert nightly.search_depth({"enabled": False, "ran": False}) == "window only"
-    assert nightly.search_depth({"enabled": True, "ran": True, "stopped": "floor", "levels": [{}, {}],
+    assert batch.search_depth({"enabled": False, "ran": False}) == "window only"
+    assert batch.search_depth({"enabled": True, "ran": True, "stopped": "floor", "levels": [{}, {}],
                                  "lowest_q": 0.25}) == "descent: floor, 2 levels, down to Q = 0.25"
+
+
+def test_the_nightly_job_is_the_cli_for_schedulers(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "jobs" / "nightly.py"), str(tmp_path / "none")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "families folder not found" in proc.stderr
 
 
 def test_make_nightly_needs_root():

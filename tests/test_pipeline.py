@@ -10,6 +10,8 @@ from pipeline import cli, run
 from pipeline.core import config
 from pipeline.mesh import examples
 
+from helpers import off, rotation
+
 FAST = ["quality.beta=20000"]
 
 
@@ -48,15 +50,9 @@ def test_rigid_motion_and_shuffled_faces(example_family, tmp_path):
     shutil.copytree(example_family, family)
     src = trimesh.load(family / "plate_hole.stl", process=False)
     rng = np.random.default_rng(5)
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.linalg.det(q))
-    v = src.vertices @ q.T + rng.uniform(-500, 500, 3)
-    f = src.faces[rng.permutation(len(src.faces))]
-    # OFF written with full float64 digits (STL and trimesh's PLY round to float32)
-    lines = ["OFF", f"{len(v)} {len(f)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
-    lines += [f"3 {a} {b} {c}" for a, b, c in f]
-    (family / "moved.off").write_text("\n".join(lines) + "\n")
-    base = _run(example_family, tmp_path / "base")
+    v = src.vertices @ rotation(rng).T + rng.uniform(-500, 500, 3)
+    (family / "moved.off").write_bytes(off(v, src.faces[rng.permutation(len(src.faces))]))
+    _run(example_family, tmp_path / "base")
     moved = _run(family, tmp_path / "moved")
     assert moved["common"]
     assert moved["candidates"]["moved"] == moved["candidates"]["plate_hole"]
@@ -157,12 +153,8 @@ def test_common_grasps_are_counted_once(example_family, tmp_path):
     src = trimesh.load(example_family / "plate_hole.stl", process=False)
     trimesh.Trimesh(src.vertices, src.faces, process=False).export(family / "plate.ply")
     rng = np.random.default_rng(3)
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.linalg.det(q))
-    v = src.vertices @ q.T + rng.uniform(-500, 500, 3)
-    lines = ["OFF", f"{len(v)} {len(src.faces)} 0"] + [" ".join(map(repr, map(float, p))) for p in v]
-    lines += [f"3 {a} {b} {c}" for a, b, c in src.faces]
-    (family / "moved.off").write_text("\n".join(lines) + "\n")
+    v = src.vertices @ rotation(rng).T + rng.uniform(-500, 500, 3)
+    (family / "moved.off").write_bytes(off(v, src.faces))
     result = _run(family, tmp_path / "r", [*FAST, "matches.mode=full"])
     assert result["common"]
     import duckdb

@@ -168,6 +168,6 @@ def test_without_ray_ray_is_not_imported():
     """Everything a run, the CLI and the nightly import, and a CLI that parses a run's
     arguments: no Ray (it is imported only with --ray)."""
     code = ("import sys; sys.path.insert(0, 'jobs'); import nightly, pipeline.cli, pipeline.run, pipeline.batch; "
-            "pipeline.cli._parser().parse_args(['run', 'x']); print('ray' in sys.modules)")
+            "pipeline.cli.parser().parse_args(['run', 'x']); print('ray' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.stdout.split()[-1:] == ["False"], proc.stderr

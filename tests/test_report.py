@@ -1,23 +1,10 @@
 """The run report opens offline in a real headless browser, with every figure and part."""
-import os
 import re
-import shutil
 import subprocess
-
-import pytest
 
 from pipeline.mesh import examples
 
-
-
-def _chromium():
-    path = shutil.which("chromium") or shutil.which("chromium-browser")
-    if path is None:
-        msg = "chromium is not installed (make test installs it with apt-get where it can)"
-        if os.environ.get("SMCOG_REQUIRE_BROWSER"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return path
+from helpers import chromium
 
 
 def test_report_is_self_contained(plates_run):
@@ -32,7 +19,7 @@ def test_report_is_self_contained(plates_run):
 
 
 def test_report_in_headless_chromium(plates_run, tmp_path):
-    browser = _chromium()
+    browser = chromium()
     url = (plates_run / "report.html").resolve().as_uri()
     proc = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000",
                            f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0",

@@ -3,15 +3,13 @@ frame that holds the parts, with no console error and no network; the page stays
 doors4; the vendored three.js is the pinned one."""
 import json
 import re
-import shutil
 import subprocess
 
 import numpy as np
-import pytest
 
 from pipeline.output import viewer
 
-from test_report import _chromium
+from helpers import chromium
 
 
 def _dump(browser, url, profile):
@@ -26,7 +24,7 @@ def _dump(browser, url, profile):
 
 
 def test_viewer_draws_the_parts_in_headless_chromium(plates_run, tmp_path):
-    attrs, proc = _dump(_chromium(), (plates_run / "report.html").resolve().as_uri(), tmp_path / "profile")
+    attrs, proc = _dump(chromium(), (plates_run / "report.html").resolve().as_uri(), tmp_path / "profile")
     assert int(attrs.get("viewer-frames", "0")) > 0, attrs
     assert attrs["errors"] == "0" and "viewer-error" not in attrs
     assert not re.search(r"CONSOLE.*(Error|Uncaught|Refused)", proc.stderr)
@@ -40,7 +38,6 @@ def test_the_page_can_load_nothing_from_outside(plates_run):
 
 
 def test_the_view_holds_every_part_placed_in_the_gripper_frame(plates_run):
-    from pipeline.mesh import examples, parts
 
     doc = json.loads((plates_run / "design.json").read_text())
     page = (plates_run / "report.html").read_text()

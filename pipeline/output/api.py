@@ -12,7 +12,6 @@ has not written a table yet, is an :class:`~pipeline.core.errors.InputError` nam
 folder and the missing stage.
 """
 import json
-from pathlib import Path
 
 from ..core import store
 from ..core.errors import InputError

@@ -13,10 +13,8 @@ Figures are embedded as data URIs: the page needs no network and no other file.
 import base64
 import html
 import json
-import math
 from pathlib import Path
 
-import numpy as np
 
 from ..core import store
 from ..design import gripper
