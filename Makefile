@@ -12,7 +12,7 @@ ARGS   ?=
 RUN    ?= runs/plates
 ROOT   ?=
 
-.PHONY: run test bench venv example clean sql nightly browser
+.PHONY: run test bench venv example clean sql nightly browser docs
 
 venv: $(VENV)/.installed
 
@@ -39,7 +39,7 @@ test: venv browser
 
 nightly: venv
 	@test -n "$(ROOT)" || { echo "usage: make nightly ROOT=folder-of-families [OUT=runs/nightly]"; exit 2; }
-	$(PY) jobs/nightly.py "$(ROOT)" $(if $(filter command line,$(origin OUT)),--out "$(OUT)") $(ARGS)
+	$(PY) -m pipeline nightly "$(ROOT)" $(if $(filter command line,$(origin OUT)),--out "$(OUT)") $(ARGS)
 
 sql: venv
 	@$(PY) -m pipeline sql "$(RUN)"
@@ -47,5 +47,9 @@ sql: venv
 bench: venv
 	$(PY) bench/bench_doors4.py
 
+# docs/config.md is generated from the config schema (tests/test_config.py checks it is current)
+docs: venv
+	$(PY) -m pipeline.core.config > docs/config.md
+
 clean:
-	rm -rf runs examples .cache
+	rm -rf runs examples .cache build *.egg-info

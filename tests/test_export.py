@@ -1,5 +1,5 @@
-"""The design for other tools: design.glb read back with trimesh and design.step read back
-with gmsh put every design contact where the design says."""
+"""The design for other tools: design.glb (metres, as glTF says) read back with trimesh and
+design.step (mm) read back with gmsh put every design contact where the design says."""
 import json
 import struct
 import subprocess
@@ -19,7 +19,7 @@ def test_glb_places_every_part_and_contact_in_the_gripper_frame(plates_run):
 
     doc = json.loads((plates_run / "design.json").read_text())
     scene = trimesh.load(plates_run / "design.glb", force="scene")
-    assert _glb_json(plates_run / "design.glb")["asset"]["extras"]["units"] == "mm"
+    assert _glb_json(plates_run / "design.glb")["asset"]["extras"]["units"] == "m"
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
             transform, geom = scene.graph[f"grasp {gi}: {name}"]
@@ -27,10 +27,12 @@ def test_glb_places_every_part_and_contact_in_the_gripper_frame(plates_run):
             mesh.apply_transform(transform)
             tri = mesh.vertices[mesh.faces[pl["faces"]]]
             # each contact is its face's centroid: on the placed part, within 1 mm of the gripper's contact
-            assert np.abs(tri.mean(axis=1) - np.array(g["contacts"])).max() < 1.0, name
+            assert np.abs(tri.mean(axis=1) - np.array(g["contacts"]) / 1000).max() < 1e-3, name
         for k, c in enumerate(g["contacts"]):
-            transform, _ = scene.graph[f"grasp {gi}: clamp {k}"]
-            assert np.allclose(transform[:3, 3], c)
+            transform, geom = scene.graph[f"grasp {gi}: clamp {k}"]
+            assert np.allclose(transform[:3, 3], np.array(c) / 1000)
+            # the marker, in metres: its 40 mm rod along the clamp axis reaches 0.04 m from the contact
+            assert 0.0399 < np.linalg.norm(scene.geometry[geom].vertices, axis=1).max() < 0.0401
 
 
 def test_step_holds_every_contact_within_a_micrometre(plates_run, tmp_path):

@@ -3,9 +3,10 @@
 * ``design.glb`` (trimesh's exporter): per grasp, one node per served part, its mesh
   placed in the gripper frame (the placement's transform) and named
   ``grasp <g>: <part>``, and one node per clamp, ``grasp <g>: clamp <k>``: a 5 mm sphere at
-  the contact and a 40 mm rod along the clamp axis. **Units: millimetres**, kept as the
-  design's (glTF's own unit is the metre; a viewer that assumes metres shows the
-  gripper 1000 x too large); the asset's ``extras`` say ``"units": "mm"``.
+  the contact and a 40 mm rod along the clamp axis. **Units: metres**, as glTF 2.0
+  specifies (every viewer and Blender read it so): the design's millimetres times
+  :data:`METRES_PER_MM` (``design.json`` keeps the millimetres); the asset's ``extras``
+  say ``"units": "m"``.
 * ``design.step`` (gmsh / OpenCASCADE): per clamp of every grasp a line segment from its
   contact along its axis (the contact is the segment's first vertex), and the gripper
   frame: three 100 mm segments from the origin along x, y and z. Millimetres. This is the
@@ -25,6 +26,7 @@ from ..core import store
 MARKER_MM = 5.0
 ROD_MM = 40.0
 FRAME_MM = 100.0
+METRES_PER_MM = 1e-3
 
 
 def _rod(axis, length, radius):
@@ -38,36 +40,43 @@ def _rod(axis, length, radius):
     return rod
 
 
-def scene(doc, loaded):
-    """The design as a ``trimesh.Scene`` (see the module docstring)."""
+def scene(doc, loaded, scale=1.0):
+    """The design as a ``trimesh.Scene`` (see the module docstring), every length times
+    ``scale`` (1: millimetres, :data:`METRES_PER_MM`: metres); each node's transform is a
+    rigid motion (its translation scaled), so a node sits where the design puts it."""
     import trimesh
+
+    def placed(transform):
+        t = np.array(transform, dtype=float)
+        t[:3, 3] *= scale
+        return t
 
     sc = trimesh.Scene()
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
             part = loaded[name]
-            mesh = trimesh.Trimesh(part.vertices, part.faces, process=False)
+            mesh = trimesh.Trimesh(part.vertices * scale, part.faces, process=False)
             sc.add_geometry(mesh, node_name=f"grasp {gi}: {name}", geom_name=f"grasp {gi}: {name}",
-                            transform=np.array(pl["transform"]))
+                            transform=placed(pl["transform"]))
         for k, (c, a) in enumerate(zip(g["contacts"], g["axes"])):
-            marker = trimesh.util.concatenate([trimesh.creation.icosphere(subdivisions=2, radius=MARKER_MM),
-                                               _rod(a, ROD_MM, MARKER_MM / 4)])
+            marker = trimesh.util.concatenate([trimesh.creation.icosphere(subdivisions=2, radius=MARKER_MM * scale),
+                                               _rod(a, ROD_MM * scale, MARKER_MM / 4 * scale)])
             t = np.eye(4)
             t[:3, 3] = c
             sc.add_geometry(marker, node_name=f"grasp {gi}: clamp {k}", geom_name=f"grasp {gi}: clamp {k}",
-                            transform=t)
+                            transform=placed(t))
     return sc
 
 
 def write_glb(doc, loaded, path):
-    """Write ``design.glb`` atomically."""
+    """Write ``design.glb`` (metres, glTF's unit) atomically."""
     from trimesh.exchange.gltf import export_glb
 
     def note_units(tree):
-        tree["asset"]["extras"] = {"units": "mm", "frame": "gripper (the reference grasp's frame)",
+        tree["asset"]["extras"] = {"units": "m", "frame": "gripper (the reference grasp's frame)",
                                    "generator": "smcog"}
 
-    store.write_bytes(export_glb(scene(doc, loaded), tree_postprocessor=note_units), path)
+    store.write_bytes(export_glb(scene(doc, loaded, METRES_PER_MM), tree_postprocessor=note_units), path)
     return Path(path)
 
 

@@ -78,7 +78,7 @@ def side_range(keys, u):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _cell_of(a, b, c, u, table, origin):
+def cell_of(a, b, c, u, table, origin):
     """Row of the cell holding squared sides ``a, b, c`` (any order) in the dense cell
     ``table`` (its bins start at ``origin``, see :func:`cell_table`), -1 when none."""
     lo = min(a, min(b, c))
@@ -226,7 +226,7 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                         v = triple_measure(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
                         if v < 0.0 or v > v_hi:
                             continue
-                        at = _cell_of(a, b, cc, u, table, origin)
+                        at = cell_of(a, b, cc, u, table, origin)
                         if at < 0:
                             continue
                         found[c] += 1
