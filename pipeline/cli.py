@@ -1,6 +1,7 @@
 """Command line: ``smcog run PARTS``, ``smcog sql RUN``, ``smcog nightly ROOT``,
-``smcog example DIR`` (also ``python -m pipeline ...``); ``smcog --help`` lists them and
-:data:`EXIT` gives the exit status of a run (the README's table is generated from it).
+``smcog example DIR`` (also ``python -m pipeline ...``); ``smcog --help`` lists them.
+:data:`EXIT` is the exit status of a run, the one copy: the help prints it and the
+README's table is :func:`exit_table`'s (a test checks it).
 """
 import argparse
 import sys

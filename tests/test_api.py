@@ -1,5 +1,5 @@
-"""The polars API over a real run: README's examples, the same data as the SQL views,
-clear errors for a folder that is no run or an incomplete one."""
+"""The polars API over a real run: the examples of docs/inspect.md, the same data as the
+SQL views, clear errors for a folder that is no run or an incomplete one."""
 import json
 import shutil
 
@@ -11,14 +11,14 @@ from pipeline import open_run
 from pipeline.core.errors import InputError
 
 
-def _readme_block():
-    text = (ROOT / "README.md").read_text()
+def _inspect_block():
+    text = (ROOT / "docs" / "inspect.md").read_text()
     return text.split("## Python API (polars)", 1)[1].split("```python", 1)[1].split("```", 1)[0]
 
 
-def test_readme_examples_run_on_a_real_run(plates_run, capsys):
+def test_the_inspect_examples_run_on_a_real_run(plates_run, capsys):
     scope = {"RUN": str(plates_run)}
-    exec(_readme_block(), scope)
+    exec(_inspect_block(), scope)
     assert scope["best"].height == 10 and scope["best"]["q"].is_sorted(descending=True)
     assert scope["pairs"].height == 6                      # 3 parts, ordered pairs
     assert scope["physics"].height == 3 and (scope["physics"]["sag_mm"] > 0).all()

@@ -1,4 +1,5 @@
-"""The read-only SQL session over a real run: README's example queries, scripting, refusals."""
+"""The read-only SQL session over a real run: the example queries of docs/inspect.md,
+scripting, refusals."""
 import io
 import subprocess
 
@@ -11,8 +12,8 @@ from pipeline.core.errors import InputError
 ROOT = run.Path(__file__).resolve().parent.parent
 
 
-def readme_queries():
-    text = (ROOT / "README.md").read_text()
+def inspect_queries():
+    text = (ROOT / "docs" / "inspect.md").read_text()
     block = text.split("## Ad-hoc SQL", 1)[1].split("```sql", 1)[1].split("```", 1)[0]
     queries = []
     for q in block.split(";"):
@@ -22,17 +23,17 @@ def readme_queries():
     return queries
 
 
-def test_readme_has_five_queries():
-    assert len(readme_queries()) >= 5
+def test_inspect_has_five_queries():
+    assert len(inspect_queries()) >= 5
 
 
 @pytest.mark.parametrize("k", range(5))
-def test_readme_query_runs(plates_run, k):
+def test_inspect_query_runs(plates_run, k):
     con, views = session.connect(plates_run)
     assert set(views) == set(session.VIEWS)
-    query = readme_queries()[k]
+    query = inspect_queries()[k]
     rows = con.execute(query).fetchall()
-    assert rows, f"README query {k + 1} returned nothing on the example run"
+    assert rows, f"docs/inspect.md query {k + 1} returned nothing on the example run"
     if k == 4:   # the cover query: every row really covers the subset
         assert all({"plate_diagonal", "plate_frame"} <= set(r[-1]) for r in rows)
 

@@ -16,6 +16,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .errors import InputError
+
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -195,8 +197,6 @@ def table_files(out, path):
 def check_run(folder):
     """``folder`` as a Path when it is a run folder (``manifest.json`` and ``parts.parquet``:
     the parts stage has finished), else an :class:`~pipeline.core.errors.InputError` naming it."""
-    from .errors import InputError
-
     folder = Path(folder)
     if not (folder / "manifest.json").exists() or not (folder / "parts.parquet").exists():
         raise InputError(f"{folder}: not a run folder (no manifest.json and parts.parquet); give the --out of a run")
