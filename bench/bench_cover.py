@@ -1,5 +1,5 @@
 """Benchmark of the exact minimum cover (issue 10e): 40 parts, 5,000 candidate part sets
-with no common grasp, solved by the two integer programs of pipeline.cover.
+with no common grasp, solved by the two integer programs of pipeline.design.cover.
 
     .venv/bin/python bench/bench_cover.py [--parts 40] [--sets 5000] [--repeat 5]
 """

@@ -32,7 +32,7 @@ __version__ = "0.1.0"
 
 
 def open_run(folder):
-    """The tables of a run folder as polars LazyFrames (see :mod:`pipeline.api`)."""
+    """The tables of a run folder as polars LazyFrames (see :mod:`pipeline.output.api`)."""
     from .output.api import open_run as _open
 
     return _open(folder)

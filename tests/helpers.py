@@ -137,7 +137,7 @@ def brute_force(grasps, tol, cos_cone, pos_tol=0.0):
 
 
 def join_and_brute_force(family, rng, cfg, folder, q_decimals):
-    """Features of ``family`` (random q, descending in candidate id as pipeline.candidates
+    """Features of ``family`` (random q, descending in candidate id as pipeline.search.candidates
     numbers them; rounding makes ties), the DuckDB join, and the brute force.
 
     Returns
@@ -304,7 +304,7 @@ def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
 
 
 def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
-    """:func:`join_and_brute_force` for n-clamp candidates (``pipeline.candidates``' own
+    """:func:`join_and_brute_force` for n-clamp candidates (``pipeline.search.candidates``' own
     feature builder, then the DuckDB join, then :func:`brute_force_n`).
 
     Returns

@@ -1,4 +1,4 @@
-"""The descent below the window (pipeline.descent): the paper's window starves the small
+"""The descent below the window (pipeline.join.descent): the paper's window starves the small
 part of a mixed family; the descent finds the planted grasp, ends at its floor or budget
 when there is none, and does not depend on how its levels split."""
 import itertools

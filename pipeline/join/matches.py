@@ -210,7 +210,7 @@ def _best_common(con, others, keep=1):
 def keep_common(cfg, parts):
     """How many common grasps (rows of ``refs``, one per part and candidate) bounded mode
     must find: 1 when the cover ranks by q; ``cover.physics_top`` per part when it ranks
-    the top grasps by their physics (:mod:`pipeline.rank`)."""
+    the top grasps by their physics (:mod:`pipeline.design.rank`)."""
     return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"]) * parts
 
 
@@ -338,7 +338,7 @@ def join(con, feature_files, cfg, log=print, cluster=None):
 def join_levels(con, cfg, part, refs, members, mode, log=print):
     """The candidates of ``part`` in levels ``refs`` (lo, hi) against the members of
     levels ``members`` (lo, hi) of view ``features``: each grasp's best match among those
-    members in every other part, in table ``matches`` (see :mod:`pipeline.descent`).
+    members in every other part, in table ``matches`` (see :mod:`pipeline.join.descent`).
     ``mode`` as ``matches.mode``: ``bounded`` searches the grasps that can beat the best
     common grasp (all of them when none is common), ``full`` every grasp.
 

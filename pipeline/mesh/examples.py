@@ -91,7 +91,7 @@ def write_family(folder, names=None):
     return paths
 
 
-# --- the descent's test family (pipeline.descent) ---------------------------------------
+# --- the descent's test family (pipeline.join.descent) ---------------------------------------
 # Three flat sheets share three corner squares (the planted grasp). The smallest also has
 # a deep flange folded down along part of its right edge: its highest-Q grasps all put a
 # clamp on the flange, whose axis is horizontal, so none of them is matched on the flat

@@ -109,7 +109,7 @@ section { border-top: 1px solid #ddd; margin-top: 1.5em; }
 
 
 def _descent_section(d):
-    """How far below the window the search went (pipeline.descent), one row per level."""
+    """How far below the window the search went (pipeline.join.descent), one row per level."""
     if not d.get("enabled"):
         return ("<section><h2>Search below the window</h2><p>Off (descent.enabled = false): the search "
                 "kept the paper's single window.</p></section>")
@@ -135,7 +135,7 @@ def write(out, loaded, result, doc):
     ----------
     out : Path
         The run folder (its Parquet tables and boundary figures are read).
-    loaded : list of pipeline.parts.Part
+    loaded : list of pipeline.mesh.parts.Part
     result : dict
         The run summary.
     doc : dict

@@ -205,7 +205,7 @@ def frame(p):
 # * ``further_polar``, ``further_azimuth``: its clamp axis in the grasp frame;
 # * ``further_height``: its signed height ``h`` (mm) over the reference plane, which with
 #   the distances fixes the contacts up to a rigid motion even where the chirality is 0
-#   (the position error, :func:`pipeline.matches.position_error`).
+#   (the position error, :func:`pipeline.join.matches.position_error`).
 #
 # The 3 + 3 (n - 3) distances to the reference contacts, the n - 3 signs and the 2 n
 # angles are the 5 n - 6 numbers of the paper; the distances between further contacts

@@ -3,7 +3,7 @@
 -- feature columns). member_order = member_rank * 1024 + view (a view is one of at most
 -- 6! = 720 relabellings), where member_rank orders a
 -- part's candidates by descending q, ties by id (the candidate id itself within one
--- level, pipeline.candidates), so a smaller member_order is a better match: higher q,
+-- level, pipeline.search.candidates), so a smaller member_order is a better match: higher q,
 -- or equal q and the smaller id.
 -- input view: member_features (the features searched, with member_rank)
 select
