@@ -4,6 +4,7 @@ when there is none, and does not depend on how its levels split."""
 import itertools
 import json
 import math
+import shutil
 import subprocess
 import sys
 
@@ -13,7 +14,8 @@ import pytest
 import trimesh
 
 from pipeline import open_run, run
-from pipeline.core import config
+from pipeline.core import config, sql, store
+from pipeline.join import matches
 from pipeline.mesh import examples
 from pipeline.search import cells, triples
 
@@ -83,10 +85,21 @@ def test_the_descent_is_recorded(descended):
     assert "Search below the window" in report and "small_flange" in report
 
 
-def test_levels_split_or_whole_give_the_same_design(flange_family, tmp_path):
+SPLIT = ["descent.beta=40000", "matches.mode=full"]
+
+
+@pytest.fixture(scope="module")
+def split_run(flange_family, tmp_path_factory):
+    """The flange family descended in small levels (several of them), every grasp searched."""
+    out = tmp_path_factory.mktemp("split") / "split"
+    return out, _run(flange_family, out, SPLIT)
+
+
+def test_levels_split_or_whole_give_the_same_design(flange_family, split_run, tmp_path):
     """Small levels (several) and one level over the same Q range of the leader: the same
     candidates, so the same best common grasp."""
-    split = _run(flange_family, tmp_path / "split", ["descent.beta=40000", "matches.mode=full"])
+    shutil.copytree(split_run[0], tmp_path / "split")
+    split = split_run[1]
     assert len(split["descent"]["levels"]) >= 3
     floor = float(np.nextafter(split["descent"]["lowest_q"] / split["window"]["q_max"], 0.0))
     whole = ["descent.beta=2000000", f"descent.q_floor={floor!r}"]
@@ -116,6 +129,25 @@ def _corner(path, side=100.0, pitch=20.0):
     mesh = trimesh.util.concatenate(meshes)
     mesh.merge_vertices()
     mesh.export(path)
+
+
+def test_a_leaders_earlier_grasps_cannot_match_a_later_levels_candidates(split_run):
+    """Why a level joins only its own grasps: the leader's grasps of levels 1..k-1 joined
+    against every part's level-k candidates find nothing, because those lie in cells first
+    reached at level k and an earlier grasp's matches lie in the cells it reached."""
+    out, result = split_run
+    levels, leader = len(result["descent"]["levels"]), result["descent"]["leader"]
+    cfg = config.load(ROOT / "configs" / "default.toml", BASE + SPLIT)
+    con = sql.connect()
+    sql.view_features(con, store.stage_files(out, "features"))
+    joined = 0
+    for k in range(2, levels + 1):
+        matches.join_levels(con, cfg, leader, refs=(1, k - 1), members=(k, k), mode="full", log=lambda m: None)
+        assert con.execute("select count(*) from matches").fetchall()[0][0] == 0, f"level {k}"
+        joined += con.execute("select count(*) from refs").fetchall()[0][0]
+        matches.drop_work_tables(con)
+        con.execute("drop table matches").fetchall()
+    assert joined > 0           # the earlier levels had grasps to join
 
 
 def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):

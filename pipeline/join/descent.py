@@ -22,12 +22,16 @@ the window; ties by name):
   (:func:`pipeline.search.cells.compatible_best`). A cell is searched once, at the
   first level that reaches it, so its candidates do not depend on how the levels split;
 * the leader's new grasps are joined against every candidate kept, the window's and
-  every level's (in ``matches.mode``: ``bounded`` stops once no grasp left can beat the
-  best common one), and its earlier levels' grasps against the new candidates
-  (:func:`pipeline.join.matches.join_levels`); the other parts' new candidates are members of
-  the joins, not references (they were chosen as the leader's possible matches). Nothing
-  is joined twice: the window's join and the earlier levels' stand. The searched grasps
-  (those the cover chooses from) are the window's and the leader's.
+  every level's (:func:`pipeline.join.matches.join_levels`, in ``matches.mode``:
+  ``bounded`` stops once no grasp left can beat the best common one); the other parts'
+  new candidates are members of the join, not references (they were chosen as the
+  leader's possible matches). Nothing is joined twice: the window's join and the earlier
+  levels' stand. The leader's earlier grasps need no join against the new candidates:
+  those lie in cells first reached at this level, and an earlier grasp's matches lie in
+  the cells it reached, all taken at its own level or before, so none of them can match
+  (``tests/test_descent.py`` checks the join would find nothing). So a level costs its
+  own grasps, not every earlier level's again. The searched grasps (those the cover
+  chooses from) are the window's and the leader's.
 
 The search stops at the first level after which some grasp serves every part, at the
 floor, or at a budget (``descent.seconds``, ``descent.candidates``).
@@ -225,11 +229,6 @@ def _merge(con):
     con.execute("drop table matches").fetchall()
 
 
-def _best(con):
-    """Keep, per grasp and other part, its best match over the levels joined."""
-    sql.materialise(con, "match/descent/kept_matches")
-
-
 def run(con, out, bands, window, cfg, names, log=print):
     """Descend from the window, level by level.
 
@@ -270,19 +269,14 @@ def run(con, out, bands, window, cfg, names, log=print):
             break
         sql.view_features(con, store.stage_files(out, "features"))
         tj = time.perf_counter()
-        # the leader's new grasps against every candidate kept, then its earlier levels'
-        # grasps against the new candidates (the others' new candidates are members only:
-        # they were chosen as the leader's possible matches)
+        # the leader's new grasps against every candidate kept (the others' new candidates
+        # are members only: they were chosen as the leader's possible matches); its earlier
+        # grasps cannot match the new candidates, which lie in cells no earlier level reached
         stats = matches.join_levels(con, cfg, d.leader, refs=(k, k), members=(0, k), mode=cfg["matches"]["mode"],
                                     log=log)
         lvl.searched = stats["searched"]
         _merge(con)
         matches.drop_work_tables(con)
-        if k > 1:
-            matches.join_levels(con, cfg, d.leader, refs=(1, k - 1), members=(k, k), mode="full", log=log)
-            _merge(con)
-            matches.drop_work_tables(con)
-            _best(con)
         lvl.join_seconds = time.perf_counter() - tj
         lvl.common = matches.serves_all(con, "kept_matches", len(names))
         d.levels.append(lvl)
