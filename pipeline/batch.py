@@ -98,9 +98,8 @@ def run_families(found, out, cfg, log, cluster=None):
         yield row
 
 
-def describe(row):
-    """The line the nightly prints for a family as it finishes."""
-    r = row
+def describe(r):
+    """The line the nightly prints for a family (its summary row ``r``) as it finishes."""
     return (f"{r['family']}: {r['status']}, {r['parts']} parts, {r['grasps']} grasps of {r['clamps']} clamps, "
             + (f"{r['search']}, " if r["search"] else "")
             + f"{r['seconds']:.1f} s" + (f" ({r['error']})" if r["error"] else ""))

@@ -31,7 +31,7 @@ NIGHTLY_EXIT = (
 
 
 def exit_table(codes):
-    """Exit codes as a Markdown table (the README's, generated from :data:`EXIT`)."""
+    """Exit codes as a Markdown table (the README's table must be this; tests/test_package.py)."""
     return "\n".join(["| exit | meaning |", "|---|---|"] + [f"| {c} | {m} |" for c, m in codes])
 
 

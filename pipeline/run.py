@@ -145,7 +145,7 @@ class Stage:
 
 
 def _config_values(cfg, keys):
-    return {k: cfg[k.split(".")[0]][k.split(".", 1)[1]] for k in keys}
+    return {k: cfg[config.KEYS[k].section][config.KEYS[k].key] for k in keys}
 
 
 def stage_key(stage, ctx, keys_so_far):
@@ -290,8 +290,9 @@ def _matches(ctx):
         ctx.descent["skipped"] = f"the descent searches 3-clamp grasps only (candidates.clamps = {n})"
     elif ctx.cfg["descent"]["enabled"] and not matches.serves_all(con, "matches", len(ctx.names)):
         ctx.descent = descent.run(con, ctx.out, ctx.bands, ctx.window, ctx.cfg, ctx.names, log=ctx.log)
-        if descent.warning(ctx.descent, ctx.cfg):
-            ctx.warn(descent.warning(ctx.descent, ctx.cfg))
+        message = descent.warning(ctx.descent, ctx.cfg)
+        if message:
+            ctx.warn(message)
         sql.view_parquet(con, "candidates", store.stage_files(ctx.out, "candidates"))
         if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
             ctx.join["searched"] = "contenders"

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from pipeline import run
+from pipeline import cli, run
 from pipeline.core import config
 
 ROOT = run.Path(__file__).resolve().parent.parent
@@ -58,5 +58,5 @@ def test_the_readmes_run_examples_name_real_options():
     text = (ROOT / "README.md").read_text()
     for line in re.findall(r"^(?:smcog|\.venv/bin/python -m pipeline) run .*$", text, re.M):
         args = line.split(" run ", 1)[1].split()
-        parsed = __import__("pipeline.cli", fromlist=["parser"]).parser().parse_args(["run", *args])
+        parsed = cli.parser().parse_args(["run", *args])
         config.load(None, parsed.overrides)
