@@ -149,6 +149,8 @@ def main(argv=None):
         subprocess.run([str(ROOT / ".venv/bin/python"), "-m", "pipeline", "example", "examples/plates"], cwd=tree,
                        check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     same = True
+    ref.mkdir(parents=True, exist_ok=True)
+    new_root.mkdir(parents=True, exist_ok=True)
     try:
         for item in a.families:
             name, rest = item.split("=", 1)

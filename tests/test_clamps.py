@@ -161,8 +161,18 @@ def _cfg(nc, *more):
                               "matches.friction=0.7", *more])
 
 
+@pytest.fixture(params=["contact cells", "group lists"])
+def search_path(request, monkeypatch):
+    """Both n >= 4 searches: the contact cells (every search, here) and the group lists
+    (steps 11-15: every search of fewer than matches.CELL_PROBES probes, here all)."""
+    from pipeline.join import matches
+
+    monkeypatch.setattr(matches, "CELL_PROBES", 0 if request.param == "contact cells" else 10**12)
+    return request.param
+
+
 @pytest.mark.parametrize("nc", [4, 5])
-def test_full_join_equals_brute_force_for_n_clamps(tmp_path, nc):
+def test_full_join_equals_brute_force_for_n_clamps(tmp_path, nc, search_path):
     rng = np.random.default_rng(20 + nc)
     got, want, con, stats, _, views = join_and_brute_force_n(
         family_n(rng, nc), rng, _cfg(nc, "matches.mode=full"), tmp_path, q_decimals=2)
@@ -176,7 +186,7 @@ def test_full_join_equals_brute_force_for_n_clamps(tmp_path, nc):
     assert views < 360 * math.factorial(nc) / 6, views        # far from all n! relabellings
 
 
-def test_bounded_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_path):
+def test_bounded_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_path, search_path):
     rng = np.random.default_rng(31)
     fam = family_n(rng, 4, per_part=200)
     got, want, _, stats, qs, _ = join_and_brute_force_n(fam, rng, _cfg(4), tmp_path, q_decimals=2)
@@ -250,7 +260,7 @@ def test_a_clamp_count_out_of_range_names_the_key_and_the_range(value):
         config.load(None, [f"candidates.clamps={value}"])
 
 
-def test_full_join_with_a_position_tolerance_equals_brute_force_for_4_clamps(tmp_path):
+def test_full_join_with_a_position_tolerance_equals_brute_force_for_4_clamps(tmp_path, search_path):
     rng = np.random.default_rng(24)
     got, want, con, _, _, _ = join_and_brute_force_n(
         family_n(rng, 4), rng, _cfg(4, "matches.mode=full", "matches.position_tolerance_mm=5"), tmp_path,
@@ -260,3 +270,76 @@ def test_full_join_with_a_position_tolerance_equals_brute_force_for_4_clamps(tmp
     for key, (cand, q) in want.items():
         assert got[key][0] == cand and got[key][1] == pytest.approx(q), key
     assert con.execute("select max(position_error_mm) from matches").fetchone()[0] <= 5
+
+
+def test_distance_keys_rule_out_only_grasps_and_parts_without_a_match(tmp_path, search_path):
+    """The sorted distance key (sql/match/distance_key/) refutes (grasp, part) pairs before
+    any search: on a family whose third part has shapes of its own it refutes most of that
+    part's pairs, and never one that the all-relabellings brute force matches."""
+    rng = np.random.default_rng(41)
+    fam = family_n(rng, 4, n_parts=2, per_part=150)
+    fam["p2"] = family_n(np.random.default_rng(42), 4, n_parts=1, per_part=150)["p0"]
+    got, want, con, _, _, _ = join_and_brute_force_n(fam, rng, _cfg(4, "matches.mode=full"), tmp_path, q_decimals=2)
+    assert set(got) == set(want)
+    ruled = set(con.execute("select part, candidate, match_part from ruled_out").fetchall())
+    third = sum(1 for part, _, match in ruled if "p2" in (part, match))
+    assert third > 400, (third, len(ruled))          # of 600 pairs with p2 on one side
+    assert not ruled & set(want)
+
+
+def test_contact_cells_hold_every_match_within_the_cone_of_tilt_bins():
+    """A probe's contact cells (sql/match/n_clamps/probe_cells.sql) reach the polar-angle
+    bins tilt_from..tilt_to of each axis: every axis within the friction cone of another
+    has its tilt bin in that range (random axes, near the plane and near the normal)."""
+    from pipeline.core import sql
+
+    con = sql.connect()
+    sql.script(con, "match/00_macros")
+    rng = np.random.default_rng(3)
+    cone = math.degrees(math.atan(0.7)) + 1e-6
+    a = rng.normal(size=(20000, 3))
+    a[::3, 2] *= 0.02                      # a third near the plane: polar angles near 90
+    b = a + rng.normal(scale=0.4, size=a.shape)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    within = np.abs((a * b).sum(axis=1)) >= math.cos(math.radians(cone - 1e-6))
+    polar = lambda v: np.degrees(np.arccos(np.abs(v[:, 2])))
+    pa, pb = polar(a[within]), polar(b[within])
+    assert within.sum() > 5000 and (pa > 80).sum() > 500
+    rows = con.execute("select bool_and(tilt_of(pb, $w) between tilt_from(pa, $c, $w) and tilt_to(pa, $c, $w)), "
+                       "avg((tilt_to(pa, $c, $w) - tilt_from(pa, $c, $w))::double) "
+                       "from (select unnest($pa) as pa, unnest($pb) as pb)",
+                       {"pa": pa.tolist(), "pb": pb.tolist(), "w": cone, "c": cone}).fetchone()
+    assert rows[0], "an axis inside the cone fell outside the reached tilt bins"
+    assert rows[1] < 3, "a probe should reach two or three tilt bins, not every one"
+
+
+def test_split_join_equals_the_whole_join_for_4_clamps(tmp_path, search_path):
+    """The split join's ranges (pipeline.join.split, as on a Ray cluster) take the distance
+    keys from every candidate, not only the range's members, and find the same matches."""
+    import pyarrow.parquet as pq
+
+    from pipeline.core import sql, store
+    from pipeline.join import matches, split
+
+    rng = np.random.default_rng(43)
+    cfg = _cfg(4, "matches.mode=full")
+    got, want, con, _, _, _ = join_and_brute_force_n(family_n(rng, 4), rng, cfg, tmp_path, q_decimals=2)
+    assert set(got) == set(want)
+    whole = sorted(con.execute("select * from matches").fetchall())
+    glob = store.glob(tmp_path / "features")
+    driver = sql.connect()
+    sql.view_parquet(driver, "features", glob)
+    driver.execute("create view candidates as select * from features where view = 0").fetchall()
+    sql.script(driver, "match/00_macros")
+    p = matches.params(cfg)
+    sql.materialise(driver, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
+    sql.materialise(driver, "match/split/ranges", {"ranges": 3})
+    rows = []
+    for k, (lo, hi) in enumerate(driver.execute("select from_lo, from_hi from ranges order by range_id").fetchall()):
+        todo = driver.sql("select part, candidate from range_refs where from_0 between $lo and $hi",
+                          params={"lo": lo, "hi": hi}).to_arrow_table()
+        piece = split.JoinRange(glob, cfg, (lo, hi), str(tmp_path / f"spill-{k}"), True)
+        found, _ = piece.search(todo, 3, "one range")
+        rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, tmp_path / f"m{k}.parquet")).to_pylist()]
+    assert len(whole) > 100 and sorted(rows) == whole

@@ -36,6 +36,21 @@ among them):
     exact worst-part q;
 17. ``matches``: the best match with its side error and axis angle.
 
+For n >= 4 clamps two more steps cut the work to the candidates near a match:
+
+* ``sql/match/distance_key/`` (before step 10, :func:`rule_out`): a grasp's C(n, 2)
+  contact distances sorted, largest first, are the same under every labelling, and a match
+  keeps them within ``+-tol`` term by term. A cascade over each part's occupied key
+  prefixes (:func:`index_keys`; one distance at a time, bins one tolerance range wide)
+  refutes the (grasp, part) pairs no candidate can match; table ``ruled_out`` keeps them
+  out of step 10;
+* ``sql/match/n_clamps/`` (in place of steps 11-15, :func:`_cell_rounds`): each member in
+  its *contact cell* (the side bins of contacts 0-2, the bins of contact 3's three
+  distances, the polar-angle bins of contacts 0-2); a probe reaches the occupied cells its
+  ranges reach, tests first the best member of its best cell, then every cell it still
+  needs in doubling rank windows, and closes a cell once its next member is worse than the
+  best match found: the best match, exactly, with the work following the cells near it.
+
 ``sql/match/descent/`` holds the descent's inputs to these steps and ``sql/match/split/``
 the split join's ranges.
 
@@ -131,7 +146,14 @@ def params(cfg):
             # the axis-range prune, widened so that rounding only keeps a sub-cell
             "cone_deg": rule.cone_deg(cfg) + 1e-6,
             "u": rule.bin_width(cfg),
-            "span": int(m["bins_per_range"]) + 3}
+            "span": int(m["bins_per_range"]) + 3,
+            # the contact cells' and distance keys' bins (n >= 4): one tolerance range wide
+            "key_u": math.log(rule.view_ratio(rule.tolerance(cfg))),
+            "cell_u": math.log(rule.view_ratio(rule.tolerance(cfg))),
+            # the contact cells' polar-angle bins (n >= 4): a cone wide, so a probe reaches 2-3
+            "tilt_deg": rule.cone_deg(cfg),
+            "clamps": int(cfg["candidates"]["clamps"]),
+            "dims": math.comb(int(cfg["candidates"]["clamps"]), 2)}
 
 
 def _count(con, table):
@@ -170,6 +192,72 @@ def _rounds(con, p, log, level):
     return {"probes": asked, "list_members": n_list, "rounds": rounds, "matched": hits_total}
 
 
+def index_cells(con, p, log):
+    """Tables ``contact_cells`` and ``cell_members`` (n >= 4 clamps): each part's occupied
+    contact cells (the reference triangle's side bins and contact 3's three distances' bins)
+    and every member in its cell, ranked, which :func:`_cell_rounds` searches."""
+    t = time.perf_counter()
+    cells = sql.materialise(con, "match/n_clamps/contact_cells", {"u": p["cell_u"], "w": p["tilt_deg"]})
+    n = sql.materialise(con, "match/n_clamps/cell_members", {"u": p["cell_u"], "w": p["tilt_deg"]})
+    log(f"matches: {n:,} members in {cells:,} contact cells ({time.perf_counter() - t:.1f} s)")
+
+
+CELL_ROUND_ROWS = 1 << 22
+CELL_PROBES = 20000    # n >= 4: a search of fewer probes walks the group lists (steps 11-15), which
+                       # a few probes do at once; more probes search the contact cells, indexed once
+
+
+def _exists(con, table):
+    return bool(con.execute("select count(*) from information_schema.tables where table_name = $1",
+                            [table]).fetchall()[0][0])
+
+
+def _cell_rounds(con, p, log):
+    """n >= 4 clamps: every probe of view ``asked`` tests the members of the contact cells
+    its grasp reaches (``probe_cells``) in doubling rank windows; a cell stays open while
+    its next member is better than the probe's best match so far, so the best match is
+    exact (every match lies in a reached cell: each of its distances is within +-tol of
+    the grasp's). Each probe's best match goes to table ``found``."""
+    t = time.perf_counter()
+    asked = _count(con, "asked")
+    reached = sql.materialise(con, "match/n_clamps/probe_cells",
+                              {"tol": p["tol"], "u": p["cell_u"], "w": p["tilt_deg"], "cone_deg": p["cone_deg"]})
+    con.execute("alter table probe_cells rename to cell_open").fetchall()
+    con.execute("create or replace temp table cell_best "
+                "(part varchar, candidate bigint, match_part varchar, member_order bigint)").fetchall()
+    log(f"matches: {asked:,} probes reach {reached:,} contact cells ({time.perf_counter() - t:.1f} s)")
+    # first each probe's cell of the best top member: its match, if any, closes every
+    # cell whose top is worse; then every open cell in doubling rank windows
+    lo, width, rounds, open_cells, first = 1, 1, 0, reached, True
+    while open_cells:
+        # a round tests at most CELL_ROUND_ROWS (cell, rank) pairs: a deep round of many
+        # cells would spill, and a shorter one lets the best matches found close cells sooner
+        hi = lo + max(1, min(width, CELL_ROUND_ROWS // open_cells)) - 1
+        tr = time.perf_counter()
+        hits = sql.materialise(con, "match/n_clamps/cell_hits",
+                               {"lo": lo, "hi": hi, "first": first, "tol": p["tol"], "cos_cone": p["cos_cone"],
+                                "pos_tol": p["pos_tol"]})
+        con.execute("alter table cell_best rename to cell_best_before").fetchall()
+        sql.materialise(con, "match/n_clamps/cell_best")
+        con.execute("drop table cell_best_before").fetchall()
+        store.kill_point(f"matches:cells round {rounds + 1}")
+        still = sql.materialise(con, "match/n_clamps/cell_still_open", {"hi": hi, "first": first})
+        con.execute("drop table cell_open").fetchall()
+        con.execute("alter table cell_still_open rename to cell_open").fetchall()
+        what = "each probe's best cell, rank 1" if first else f"ranks {lo}-{hi}"
+        log(f"matches: cells {what}: {open_cells:,} open probe cells, {hits:,} probes matched "
+            f"({time.perf_counter() - tr:.1f} s)")
+        open_cells = still
+        rounds += 1
+        if not first:
+            lo, width = hi + 1, (hi - lo + 1) * 2
+        first = False
+    matched = con.execute("insert into found select * from cell_best").fetchall()[0][0]
+    con.execute("drop table cell_best").fetchall()
+    con.execute("drop table cell_open").fetchall()
+    return {"probes": asked, "list_members": reached, "rounds": rounds, "matched": matched}
+
+
 def search(con, p, log, what):
     """Find the best match of every grasp in table ``todo`` (part, candidate) in every
     other part; append rows (part, candidate, match_part, member_order) to ``found``.
@@ -179,13 +267,20 @@ def search(con, p, log, what):
     dict : grasps, per level its probes, list members, rounds and matches; seconds
     """
     t = time.perf_counter()
+    if p["clamps"] >= 4:
+        rule_out(con, p, log)
     sql.materialise(con, "match/10_probes", {"cone_deg": p["cone_deg"]})
     log(f"matches: {what}: {_count(con, 'todo'):,} grasps")
     con.execute("create or replace temp view asked as select * from probes").fetchall()
-    levels = [_rounds(con, p, log, 1)]
-    if sql.materialise(con, "match/15_pending"):
-        con.execute("create or replace temp view asked as select * from pending").fetchall()
-        levels.append(_rounds(con, p, log, 2))
+    if p["clamps"] >= 4 and _count(con, "probes") >= CELL_PROBES:
+        if not _exists(con, "contact_cells"):
+            index_cells(con, p, log)
+        levels = [_cell_rounds(con, p, log)]
+    else:
+        levels = [_rounds(con, p, log, 1)]
+        if sql.materialise(con, "match/15_pending"):
+            con.execute("create or replace temp view asked as select * from pending").fetchall()
+            levels.append(_rounds(con, p, log, 2))
     con.execute("insert into searched select part, candidate from todo").fetchall()
     return {"grasps": _count(con, "todo"), "levels": levels, "seconds": time.perf_counter() - t}
 
@@ -217,11 +312,14 @@ def keep_common(cfg, parts):
 ALL_BINS = (-2**31, 2**31 - 1)   # every first-side bin: the join in one piece
 
 
-def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS):
+def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS, key_members="member_features"):
     """Steps 1-6 on ``member_features`` and ``ref_features`` (with ``refs_are_members``: a
-    view of table ``members``, made here); the found and searched tables start empty.
-    ``ref_bins`` (lo, hi): only the references whose first side's range starts in those
-    bins (a range of the split join, :func:`prepare_range`)."""
+    view of table ``members``, made here), and for n >= 4 clamps the distance keys
+    (:func:`index_keys`, over the canonical views of view ``key_members``; the contact
+    cells, :func:`index_cells`, wait for the first large search); tables ``ruled_out``,
+    ``found`` and ``searched`` start
+    empty. ``ref_bins`` (lo, hi): only the references whose first
+    side's range starts in those bins (a range of the split join, :func:`prepare_range`)."""
     t0 = time.perf_counter()
     register_functions(con)
     sql.script(con, "match/00_macros")
@@ -236,8 +334,51 @@ def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS):
     n_reach = sql.materialise(con, "match/06_reach")
     log(f"matches: {n_members:,} members, {n_refs:,} grasps in {n_groups:,} groups, "
         f"{n_reach:,} group-part summaries ({time.perf_counter() - t0:.1f} s)")
+    con.execute("create or replace temp table ruled_out "
+                "(part varchar, candidate bigint, match_part varchar)").fetchall()
+    for name in ("contact_cells", "cell_members"):
+        con.execute(f"drop table if exists {name}").fetchall()
+    if p["clamps"] >= 4:
+        index_keys(con, p, log, key_members)
     reset_found(con)
     con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+
+
+def index_keys(con, p, log, key_members="member_features"):
+    """Table ``key_nodes`` (n >= 4 clamps): the occupied prefixes of every part's distance
+    keys (``sql/match/distance_key/``) over the canonical views of view ``key_members``
+    (every candidate a reference may match; a superset is exact), which :func:`rule_out`
+    walks."""
+    t = time.perf_counter()
+    con.execute(f'create or replace temp view key_members as select * from "{key_members}" '
+                "where view = 0").fetchall()
+    nodes = sql.materialise(con, "match/distance_key/key_nodes", {"u": p["key_u"], "dims": p["dims"]})
+    con.execute("drop view key_members").fetchall()
+    log(f"matches: distance keys: {nodes:,} occupied prefixes ({time.perf_counter() - t:.1f} s)")
+
+
+def rule_out(con, p, log):
+    """Add to table ``ruled_out`` (part, candidate, match_part) the grasps of table ``todo``
+    and other parts that no member can match because no candidate's distance key fits the
+    grasp's (n >= 4 clamps; for n = 3 the key is the three sides, binned already, and
+    ``ruled_out`` stays empty). The cascade extends, one distance at a time, largest
+    first, the occupied key prefixes of each part that the grasp's ranges reach; a pair
+    with none left at some depth is refuted, and step 10 does not probe it."""
+    t = time.perf_counter()
+    sql.materialise(con, "match/distance_key/ref_keys", {"tol": p["tol"], "u": p["key_u"]})
+    pairs = sql.materialise(con, "match/distance_key/key_start")
+    con.execute("create or replace temp table key_prefixes as select * from key_start").fetchall()
+    for depth in range(1, p["dims"] + 1):
+        reached = sql.materialise(con, "match/distance_key/key_reached", {"depth": depth})
+        con.execute("drop table key_prefixes").fetchall()
+        con.execute("alter table key_reached rename to key_prefixes").fetchall()
+        if not reached:
+            break
+    out = sql.materialise(con, "match/distance_key/refuted")
+    con.execute("insert into ruled_out select * from refuted").fetchall()
+    log(f"matches: distance keys rule out {out:,} of {pairs:,} grasp-part pairs ({time.perf_counter() - t:.1f} s)")
+    for name in ("key_prefixes", "key_start", "ref_keys", "refuted"):
+        con.execute(f"drop table if exists {name}").fetchall()
 
 
 def reset_found(con):
@@ -262,7 +403,9 @@ def prepare_range(con, feature_files, cfg, ref_bins, log=print):
     rel.filter(reach).create_view("range_features", replace=True)
     con.execute("create or replace temp view member_features as "
                 "select *, candidate as member_rank from range_features").fetchall()
-    _prepare(con, p, log, refs_are_members=True, ref_bins=ref_bins)
+    # the keys of every candidate, not only the range's: a superset of the members is exact
+    con.execute("create or replace temp view key_features as select * from features").fetchall()
+    _prepare(con, p, log, refs_are_members=True, ref_bins=ref_bins, key_members="key_features")
     return p
 
 
@@ -363,7 +506,9 @@ def join_levels(con, cfg, part, refs, members, mode, log=print):
 
 WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "sub_cells", "refs", "range_refs",
                "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
-               "still_open", "found", "searched", "common", "ranges")
+               "still_open", "found", "searched", "common", "ranges", "ruled_out", "key_features",
+               "cell_members", "contact_cells",
+               "key_nodes")
 
 
 def drop_work_tables(con):

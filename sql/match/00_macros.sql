@@ -86,3 +86,15 @@ create or replace temp macro exact_match(
     and further_match(r_dist, r_chirality, r_polar, r_azimuth, m_dist, m_chirality, m_polar, m_azimuth, tol, cos_cone)
     and position_ok(r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height,
                     pos_tol);
+-- distance_key: a grasp's C(n, 2) contact distances sorted, largest first: the same for
+-- every labelling of its contacts (n >= 4 clamps, sql/match/distance_key/).
+create or replace temp macro distance_key(side_0, side_1, side_2, further_dist) as
+    list_sort(list_concat([side_0, side_1, side_2], further_dist), 'DESC');
+-- tilt_of: the bin (width w degrees) of a polar angle (n >= 4 clamps' contact cells).
+-- tilt_from / tilt_to: the first and last bin holding a polar angle p' whose axis can lie
+-- within the cone (half-angle cone_deg) of an axis at polar angle p: |p - p'| <= cone_deg,
+-- or p + p' >= 180 - cone_deg (both axes near the plane), possible only for p >= 90 - cone_deg.
+create or replace temp macro tilt_of(polar, w) as cast(floor(polar / w) as integer);
+create or replace temp macro tilt_from(polar, cone_deg, w) as tilt_of(greatest(polar - cone_deg, 0.0), w);
+create or replace temp macro tilt_to(polar, cone_deg, w) as
+    tilt_of(case when polar >= 90.0 - cone_deg then 90.0 else least(polar + cone_deg, 90.0) end, w);

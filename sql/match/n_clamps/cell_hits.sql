@@ -1,0 +1,25 @@
+-- matches (n >= 4 clamps), cell_hits (one round): for every probe, the best member of
+-- ranks $lo..$hi of its open cells (cell_open, or with $first only each probe's cell of
+-- the best top_order) that passes the exact test (exact_match).
+-- input tables: cell_open, refs, cell_members; parameters: $lo, $hi, $first,
+-- $tol, $cos_cone, $pos_tol
+with tested as (
+    select *
+    from cell_open
+    qualify not $first or row_number() over (partition by part, candidate, match_part order by top_order) = 1
+)
+select o.part, o.candidate, o.match_part, min(m.member_order) as member_order
+from tested as o
+join refs as r
+    on r.part = o.part and r.candidate = o.candidate
+join range($lo, $hi + 1) as k
+    on true
+join cell_members as m
+    on m.cell_id = o.cell_id and m.cell_rank = k.range
+where exact_match(
+    r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
+    r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height,
+    m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
+    m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_height,
+    $tol, $cos_cone, $pos_tol)
+group by all
