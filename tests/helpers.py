@@ -342,3 +342,41 @@ def join_and_brute_force_n(family, rng, cfg, folder, q_decimals):
     qs = {k: g[2] for k, g in grasps.items()}
     return (got, brute_force_n(grasps, tol, cos_cone, cfg["matches"]["position_tolerance_mm"]), con, stats, qs,
             views)
+
+
+def split_join(glob, cfg, ranges, folder, parts=3):
+    """The join split as on a Ray cluster (:mod:`pipeline.join.split`), every range here in
+    this process: the driver's ranges of the references' first side bin, each searched by
+    its own :class:`~pipeline.join.split.JoinRange` over the feature files ``glob``.
+
+    Returns
+    -------
+    bins : list of (range_id, from_lo, from_hi, refs)
+    rows : list of tuple
+        The union of the ranges' matches rows.
+    searched : list of int
+        The references each range searched.
+    driver : duckdb.DuckDBPyConnection
+        The driver's connection (tables ``range_refs`` and ``ranges``).
+    """
+    import pyarrow.parquet as pq
+
+    from pipeline.join import matches, split
+
+    driver = sql.connect()
+    sql.view_parquet(driver, "features", glob)
+    driver.execute("create view candidates as select * from features where view = 0").fetchall()
+    sql.script(driver, "match/00_macros")
+    p = matches.params(cfg)
+    sql.materialise(driver, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
+    sql.materialise(driver, "match/split/ranges", {"ranges": ranges})
+    bins = driver.execute("select range_id, from_lo, from_hi, refs from ranges order by range_id").fetchall()
+    rows, searched = [], []
+    for k, (_, lo, hi, _) in enumerate(bins):
+        todo = driver.sql("select part, candidate from range_refs where from_0 between $lo and $hi",
+                          params={"lo": lo, "hi": hi}).to_arrow_table()
+        searched.append(todo.num_rows)
+        piece = split.JoinRange(glob, cfg, (lo, hi), str(folder / f"spill-{k}"), True)
+        found, _ = piece.search(todo, parts, "one range")
+        rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, folder / f"m{k}.parquet")).to_pylist()]
+    return bins, rows, searched, driver

@@ -10,7 +10,7 @@ import pytest
 from pipeline.core import config
 from pipeline.search import features, quality, subsets
 
-from helpers import best_common, family_n, join_and_brute_force_n, rotation
+from helpers import best_common, family_n, join_and_brute_force_n, rotation, split_join
 
 
 def _all_values(points, nc, spacing, height, measure):
@@ -317,29 +317,12 @@ def test_contact_cells_hold_every_match_within_the_cone_of_tilt_bins():
 def test_split_join_equals_the_whole_join_for_4_clamps(tmp_path, search_path):
     """The split join's ranges (pipeline.join.split, as on a Ray cluster) take the distance
     keys from every candidate, not only the range's members, and find the same matches."""
-    import pyarrow.parquet as pq
-
-    from pipeline.core import sql, store
-    from pipeline.join import matches, split
+    from pipeline.core import store
 
     rng = np.random.default_rng(43)
     cfg = _cfg(4, "matches.mode=full")
     got, want, con, _, _, _ = join_and_brute_force_n(family_n(rng, 4), rng, cfg, tmp_path, q_decimals=2)
     assert set(got) == set(want)
     whole = sorted(con.execute("select * from matches").fetchall())
-    glob = store.glob(tmp_path / "features")
-    driver = sql.connect()
-    sql.view_parquet(driver, "features", glob)
-    driver.execute("create view candidates as select * from features where view = 0").fetchall()
-    sql.script(driver, "match/00_macros")
-    p = matches.params(cfg)
-    sql.materialise(driver, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
-    sql.materialise(driver, "match/split/ranges", {"ranges": 3})
-    rows = []
-    for k, (lo, hi) in enumerate(driver.execute("select from_lo, from_hi from ranges order by range_id").fetchall()):
-        todo = driver.sql("select part, candidate from range_refs where from_0 between $lo and $hi",
-                          params={"lo": lo, "hi": hi}).to_arrow_table()
-        piece = split.JoinRange(glob, cfg, (lo, hi), str(tmp_path / f"spill-{k}"), True)
-        found, _ = piece.search(todo, 3, "one range")
-        rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, tmp_path / f"m{k}.parquet")).to_pylist()]
+    _, rows, _, _ = split_join(store.glob(tmp_path / "features"), cfg, 3, tmp_path)
     assert len(whole) > 100 and sorted(rows) == whole

@@ -4,7 +4,7 @@ import pytest
 
 from pipeline.core import config
 
-from helpers import best_common, family, join_and_brute_force
+from helpers import best_common, family, join_and_brute_force, split_join
 
 
 def _cfg(*overrides):
@@ -98,34 +98,16 @@ def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
     """The join split as on a Ray cluster: each range of the references' first side bin
     (pipeline.join.split.JoinRange, here in this process) searches its own references against
     the members they can reach; the union of the ranges is the whole join, row for row."""
-    import pyarrow.parquet as pq
-
-    from pipeline.core import sql, store
-    from pipeline.join import matches, split
+    from pipeline.core import store
 
     rng = np.random.default_rng(13)
     cfg = _cfg("matches.mode=full")
     got, want, con, _, _ = join_and_brute_force(family(rng, per_part=600, flat=flat), rng, cfg, tmp_path, q_decimals=2)
     _assert_equal(got, want)
     whole = con.execute("select * from matches").fetchall()
-    glob = store.glob(tmp_path / "features")
-    driver = sql.connect()
-    sql.view_parquet(driver, "features", glob)
-    driver.execute("create view candidates as select * from features where view = 0").fetchall()
-    sql.script(driver, "match/00_macros")
-    p = matches.params(cfg)
-    sql.materialise(driver, "match/split/range_refs", {"tol": p["tol"], "u": p["u"]})
-    sql.materialise(driver, "match/split/ranges", {"ranges": ranges})
-    bins = driver.execute("select range_id, from_lo, from_hi, refs from ranges order by range_id").fetchall()
+    bins, rows, searched, driver = split_join(store.glob(tmp_path / "features"), cfg, ranges, tmp_path)
     assert len(bins) == ranges
     assert all(a[2] < b[1] for a, b in zip(bins, bins[1:]))      # disjoint, in order
-    rows = []
-    for k, (_, lo, hi, n) in enumerate(bins):
-        todo = driver.sql("select part, candidate from range_refs where from_0 between $lo and $hi",
-                          params={"lo": lo, "hi": hi}).to_arrow_table()
-        assert todo.num_rows == n
-        piece = split.JoinRange(glob, cfg, (lo, hi), str(tmp_path / f"spill-{k}"), True)
-        found, _ = piece.search(todo, 3, "one range")
-        rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, tmp_path / f"m{k}.parquet")).to_pylist()]
+    assert searched == [b[3] for b in bins]
     assert sum(b[3] for b in bins) == driver.execute("select count(*) from range_refs").fetchall()[0][0]
     assert len(whole) > 1000 and sorted(rows) == sorted(whole)
