@@ -3,16 +3,22 @@
     .venv/bin/python bench/bench_clamps.py doors4 --repeat 3     # paper config, 4 clamps
     .venv/bin/python bench/bench_clamps.py families               # step3, brackets3: n = 5, 6
     .venv/bin/python bench/bench_clamps.py curve --repeat 3       # quality seconds vs band size
+    .venv/bin/python bench/bench_clamps.py window --tree /tmp/old # the window alone, this tree and another
 
 ``doors4`` and ``families`` run the whole pipeline, each repeat in a fresh process, and
 print per-stage seconds, candidates per part and peak RSS; ``curve`` times the quality
 stage (the exact window: maximum, counts, fill) on the doors4 bands subsampled to 500,
 1,000 and 2,000 triangles for n = 3 and n = 4 at fixed beta and fits the exponent of
-seconds against band size. Results go to ``bench/out/clamps.json``.
+seconds against band size; ``window`` times the quality stage alone (find_window, a fresh
+process per run, ``--limit`` seconds at most) on every shared family for n = 4 to 6 and
+reports how many grasps each part's counted range held, for this tree and, with
+``--tree``, another checkout (e.g. a ``git worktree`` of an earlier commit) in the same
+session. Results go to ``bench/out/clamps.json``.
 """
 import argparse
 import glob
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -131,9 +137,83 @@ def curve(repeat, beta):
     return out
 
 
+WINDOW_FAMILIES = {"step3": "parts/step3", "brackets3": "parts/brackets3", "blanks4": "parts/blanks4",
+                   "doors4": "parts/doors4", "openamr": "real/openamr"}
+
+
+def window_one(folder, n):
+    """In this process: the bands of ``folder`` (default config, ``n`` clamps), then the
+    window; prints one JSON line (seconds, counted grasps and candidates per part)."""
+    from pipeline.core import config
+    from pipeline.mesh import boundary, parts
+    from pipeline.search import quality
+
+    cfg = config.load(None, [f"candidates.clamps={n}"])
+    with tempfile.TemporaryDirectory() as tmp:
+        loaded = [parts.load(f, cfg, Path(tmp)) for f in parts.discover(Path(folder))]
+    bands = {p.name: boundary.band(p, cfg["boundary"]["layers"]) for p in loaded}
+    t = time.perf_counter()
+    qualities, window = quality.find_window(bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
+                                            log=lambda m: None)
+    print(json.dumps({"seconds": time.perf_counter() - t,
+                      "counted": {w.name: int(w.hist.sum(dtype=np.int64)) for w in qualities},
+                      "candidates": {w.name: int(quality.in_window(w.values, window, w.name).sum())
+                                     for w in qualities},
+                      "q_min": window.q_min, "q_max": window.q_max}))
+
+
+def window_one_warm(folder, n):
+    """Compile this tree's kernels for ``n`` clamps (a tiny beta on ``folder``)."""
+    from pipeline.core import config
+    from pipeline.mesh import boundary, parts
+    from pipeline.search import quality
+
+    cfg = config.load(None, [f"candidates.clamps={n}", "quality.beta=10"])
+    with tempfile.TemporaryDirectory() as tmp:
+        p = parts.load(parts.discover(Path(folder))[0], cfg, Path(tmp))
+    b = boundary.band(p, cfg["boundary"]["layers"])
+    keep = np.arange(min(40, len(b["x"])))
+    quality.find_window({p.name: {k: np.asarray(v)[keep] for k, v in b.items()}}, cfg, np.random.default_rng(0),
+                        log=lambda m: None)
+
+
+def window(limit, trees, names, clamps):
+    """:func:`window_one` per family, n and tree, each in a fresh process (numba's cache
+    warm: every tree compiles once first, on a small family)."""
+    out = {}
+    for tree in trees:
+        env = {"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(Path.home())}
+        cmd = [str(ROOT / ".venv/bin/python"), str(ROOT / "bench/bench_clamps.py"), "_window_one"]
+        for n in clamps:   # warm numba's cache of this tree
+            subprocess.run(cmd + [str(SHARED / "parts/step3"), str(n), "--beta-warm"], cwd=tree, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for fam in names:
+            for n in clamps:
+                label = f"{fam} n={n} tree={tree}"
+                try:
+                    r = subprocess.run(cmd + [str(SHARED / WINDOW_FAMILIES[fam]), str(n)], cwd=tree, env=env,
+                                       capture_output=True, text=True, timeout=limit)
+                    res = json.loads(r.stdout.strip().splitlines()[-1])
+                    print(f"window: {label}: {res['seconds']:.1f} s; counted "
+                          + ", ".join(f"{k} {v:,}" for k, v in res["counted"].items()), flush=True)
+                except subprocess.TimeoutExpired:
+                    res = {"timed_out": limit}
+                    print(f"window: {label}: stopped after {limit:.0f} s", flush=True)
+                out[f"window {fam} n={n} {Path(tree).name or tree}"] = res
+    return out
+
+
 def main(argv=None):
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "_window_one":
+        sys.path.insert(0, os.getcwd())     # the tree being timed (cwd), not this file's
+        folder, n = sys.argv[2], int(sys.argv[3])
+        if "--beta-warm" in sys.argv:
+            return window_one_warm(folder, n)
+        return window_one(folder, n)
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("doors4", "families", "curve"))
+    ap.add_argument("what", choices=("doors4", "families", "curve", "window"))
+    ap.add_argument("--tree", action="append", default=[], help="window: also time this checkout")
+    ap.add_argument("--other-trees-only", action="store_true", help="window: time only the --tree checkouts")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
     ap.add_argument("--limit", type=float, default=900, help="families: seconds a run may take")
@@ -144,7 +224,9 @@ def main(argv=None):
         sys.exit(f"{SHARED}/parts is absent")
     res = {"doors4": lambda: doors4(a.repeat), "families": lambda: families(a.repeat, a.limit, a.family or ("step3", "brackets3"),
                                                                 a.clamps or (3, 4, 5, 6)),
-           "curve": lambda: curve(a.repeat, a.beta)}[a.what]()
+           "curve": lambda: curve(a.repeat, a.beta),
+           "window": lambda: window(a.limit, ([] if a.other_trees_only else [ROOT]) + [Path(t).resolve() for t in a.tree],
+                                    a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6))}[a.what]()
     path = ROOT / "bench/out/clamps.json"
     path.parent.mkdir(exist_ok=True)
     old = json.loads(path.read_text()) if path.exists() else {}

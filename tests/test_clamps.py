@@ -30,39 +30,88 @@ def _all_values(points, nc, spacing, height, measure):
     return v[ok & fine], idx[ok & fine]
 
 
-@pytest.mark.parametrize("nc,measure", [(4, "paper"), (4, "trace"), (5, "trace")])
-def test_window_is_exact_for_n_clamps(nc, measure):
+@pytest.mark.parametrize("nc,measure,beta,sample", [(4, "paper", 2000, 20000), (4, "trace", 2000, 20000),
+                                                    (5, "trace", 2000, 20000), (6, "paper", 3, 1000)])
+def test_window_is_exact_for_n_clamps(nc, measure, beta, sample):
+    # n = 6 at beta 3 and a sample of 1,000: the sampled quantile for 4 beta is rank 0 of
+    # C(21, 6) / 1000, the case where the old counted range held ~total / sample = 18 beta
     rng = np.random.default_rng(4)
     sizes = (("a", 30), ("b", 34), ("c", 26)) if nc == 4 else (("a", 21), ("b", 23), ("c", 19))
     bands = {}
     for name, n in sizes:
         pts = rng.uniform(0, 500, size=(n, 3)) * [1, 0.8, 0.1]
         bands[name] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
-    beta = 2000
     cfg = config.load(None, [f"candidates.clamps={nc}", f"quality.measure={measure}", f"quality.beta={beta}",
                              "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
-                             "quality.sample_size=20000"])
+                             f"quality.sample_size={sample}"])
     windows, window = quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
     values = {w.name: _all_values(w.points, nc, 20, 0.05, measure) for w in windows}
     v_max = max(v.max() for v, _ in values.values())
     v_hi = min(v.max() for v, _ in values.values())
     assert window.v_max == pytest.approx(v_max, rel=1e-12)
     assert window.q_max == pytest.approx(v_hi / v_max, rel=1e-12)
-    thresholds = []
+    family = {n: _threshold(np.sort(v[v <= v_hi * (1 + 1e-10)])[::-1], beta) for n, (v, _) in values.items()}
+    v_min = max(family.values())
+    assert window.q_min == pytest.approx(v_min / v_max, rel=1e-12)
     for w in windows:
         v, idx = values[w.name]
-        top = np.sort(v[v <= v_hi * (1 + 1e-10)])[::-1]
-        thr = top[beta - 1] if len(top) > beta else top[-1]
-        while (top >= thr).sum() > beta:
-            thr = top[top > thr].min()
+        in_family = (v >= v_min * (1 - 1e-12)) & (v <= v_hi * (1 + 1e-10))
+        # a part gets its own window (below its own maximum) only when the family's holds none of its grasps
+        assert (w.name in window.own) == (not in_family.any()), w.name
+        hi = (w.v_max if w.name in window.own else v_hi) * (1 + 1e-10)
+        top = np.sort(v[v <= hi])[::-1]
+        thr = _threshold(top, beta)
         assert w.v_min_part == pytest.approx(thr, rel=1e-12)
-        thresholds.append(thr)
+        # the counted range starts at the (beta + 1)-th largest value: it holds beta + 1
+        # grasps (random points: no ties), not total / sample
+        assert int(w.hist.sum()) == min(len(top), beta + 1), w.name
         # the window's grasps are exactly numpy's subsets in [threshold, v_hi]
         keep = quality.in_window(w.values, window, w.name)
         got = {tuple(sorted(s)) for s in w.subsets[keep].tolist()}
-        want = {tuple(s) for s in idx[(v >= window.v_min * (1 - 1e-12)) & (v <= v_hi * (1 + 1e-10))].tolist()}
-        assert got == want, w.name
-    assert window.q_min == pytest.approx(max(thresholds) / v_max, rel=1e-12)
+        want = in_family if w.name not in window.own else (v >= thr * (1 - 1e-12)) & (v <= hi)
+        assert got == {tuple(s) for s in idx[want].tolist()}, w.name
+
+
+def _threshold(top, beta):
+    """The smallest threshold with at most ``beta`` of the values ``top`` (descending) at or above it."""
+    thr = top[beta - 1] if len(top) > beta else top[-1]
+    while (top >= thr).sum() > beta:
+        thr = top[top > thr].min()
+    return thr
+
+
+@pytest.mark.parametrize("beta", [2, 15, 16, 40])
+def test_top_window_with_exact_ties_equals_the_counted_window(beta):
+    """A regular 12-gon and its centre, 4 clamps, trace: every value comes in tied classes
+    (on top the 15 rectangles, centroid at the centre). The one-pass window and the
+    counted one (sampled start, histogram, fill) keep the same grasps, threshold and tied
+    top set, whether the tie is at the top (beta 2), just holds beta (15) or straddles the
+    boundary (16, 40)."""
+    a = np.arange(12) * np.pi / 6
+    pts = np.column_stack([100 * np.cos(a), 100 * np.sin(a), np.zeros(12)])
+    pts = np.vstack([pts, [0.0, 0.0, 0.0]])
+    band = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    cfg = config.load(None, ["candidates.clamps=4", "quality.measure=trace", f"quality.beta={beta}",
+                             "candidates.min_clamp_spacing=5",
+                             "quality.sample_size=1000"])
+    one, counted = quality.prepare({"p": band})[0], quality.prepare({"p": band})[0]
+    for w in (one, counted):
+        quality.part_maximum(w, quality.sample_subsets(w.points, cfg, 1000, np.random.default_rng(0)), cfg)
+    v_hi = one.v_max * (1 + quality.TIE)
+    quality.top_window(one, cfg, v_hi)
+    quality.count_window(counted, cfg, v_hi)
+    quality.fill(counted, cfg, v_hi)
+    assert (one.v_min_part, one.key_min_part, one.beta_exceeded) == \
+        (counted.v_min_part, counted.key_min_part, counted.beta_exceeded)
+    assert one.beta_exceeded == (15 if beta < 15 else 0)
+
+    def kept(w):
+        keys = quality.tie_key(w.values, v_hi / (1 + quality.TIE))
+        return {tuple(s) for s in w.subsets[keys >= w.key_min_part].tolist()}
+
+    assert kept(one) == kept(counted)
+    if beta <= 16:
+        assert len(kept(one)) == 15
 
 
 def test_kernel_passes_agree_with_numpy_on_every_subset():
@@ -80,6 +129,25 @@ def test_kernel_passes_agree_with_numpy_on_every_subset():
                                                 np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
         assert np.array_equal(counts, cap)
         assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
+
+
+@pytest.mark.parametrize("measure", [0, 1])
+def test_top_pass_is_the_kth_largest_of_every_subset(measure):
+    rng = np.random.default_rng(11)
+    pts = rng.normal(size=(22, 3)) * [100, 60, 10]
+    pts = np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+    for nc in (4, 5, 6):
+        v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
+        s = np.sort(v)[::-1]
+        v_hi = (s[40] + s[41]) / 2          # below the part's maximum, as a family's v_hi is
+        below = s[s <= v_hi]
+        for k in (1, 9, 700, len(below), len(below) + 3):
+            # chunks of one row pair: the cut is carried across many merges
+            values, got = subsets.top_pass(pts, nc, 5.0, 0.05, measure, k, v_hi, chunk_bytes=1)
+            want = idx[v <= v_hi][np.argsort(-v[v <= v_hi], kind="stable")[:k]]
+            assert len(values) == min(k, len(below)), (nc, k)
+            assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in want.tolist()}, (nc, k)
+            assert np.sort(values)[::-1] == pytest.approx(below[:k], rel=1e-12)
 
 
 def _grasp(rng, nc):

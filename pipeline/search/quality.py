@@ -213,23 +213,28 @@ def part_maxima(qualities, cfg, rng, spread):
     return spread.map(part_maximum, [(w, i, cfg) for w, i in zip(qualities, idx)], "quality: part maxima")
 
 
-def count_window(w, cfg, v_hi, progress=None):
-    """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps."""
+def count_window(w, cfg, v_hi, progress=None, v_lo=None):
+    """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps
+    (all of them when the part has no more). Without ``v_lo`` the range starts at the
+    sampled quantile expected to hold 4 beta grasps and widens until it holds more."""
     beta = cfg["quality"]["beta"]
     total = comb(len(w.points), clamps(cfg))
     below = np.sort(w.sample[w.sample <= v_hi])[::-1]
     factor = 4.0
     while True:
-        # sampled quantile expected to hold ``factor * beta`` grasps, 0 when that is everything
-        rank = int(factor * beta / total * len(w.sample)) if total else 0
-        v_lo = float(below[rank]) if rank < len(below) else 0.0
-        v_lo = min(v_lo, v_hi * 0.999999)
-        hist = _histogram_pass(w.points, cfg, v_lo, v_hi, progress)
+        if v_lo is None:
+            # sampled quantile expected to hold ``factor * beta`` grasps, 0 when that is everything
+            rank = int(factor * beta / total * len(w.sample)) if total else 0
+            lo = float(below[rank]) if rank < len(below) else 0.0
+            lo = min(lo, v_hi * 0.999999)
+        else:
+            lo = v_lo
+        hist = _histogram_pass(w.points, cfg, lo, v_hi, progress)
         counted = int(hist.sum(dtype=np.int64))
-        if counted > beta or v_lo == 0.0:
+        if counted > beta or lo == 0.0 or v_lo is not None:
             break
         factor *= 8.0
-    w.v_lo, w.hist = v_lo, hist
+    w.v_lo, w.hist = lo, hist
     from_top = np.cumsum(hist.sum(axis=0, dtype=np.int64)[::-1])[::-1]
     over = np.flatnonzero(from_top > beta)
     w.bin_lo = int(over[-1]) if len(over) else 0
@@ -237,13 +242,20 @@ def count_window(w, cfg, v_hi, progress=None):
 
 def fill(w, cfg, v_hi):
     """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi``; set its threshold."""
-    beta = cfg["quality"]["beta"]
     cap = w.hist[:, w.bin_lo:].sum(axis=1, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(cap)]).astype(np.int64)
     grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets)
     if not np.array_equal(counts, cap):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
     w.subsets, w.values = grasps, values
+    threshold(w, cfg, v_hi)
+
+
+def threshold(w, cfg, v_hi):
+    """Set part ``w``'s own threshold (``v_min_part``, its tie key) from its kept values:
+    the smallest with at most beta of them at or above it."""
+    beta = cfg["quality"]["beta"]
+    values = w.values
     keys = tie_key(values, v_hi / (1 + TIE))
     w.beta_exceeded = 0
     if len(values) > beta:
@@ -260,6 +272,53 @@ def fill(w, cfg, v_hi):
     else:
         w.v_min_part = float(values.min()) if len(values) else v_hi
         w.key_min_part = int(keys.min()) if len(keys) else 0
+
+
+def top_window(w, cfg, v_hi, progress=None):
+    """n >= 4: part ``w``'s beta + 1 largest grasps up to ``v_hi`` in one pass
+    (:func:`pipeline.search.subsets.top_pass`), its threshold, and the exact histogram of
+    what it kept.
+
+    A sample cannot place the quantile that holds beta grasps (beta / C(700, 6) = 1e-9 of
+    them), so :func:`count_window`'s sampled start would count some 800 beta; this pass
+    keeps beta + 1 and only starts its cut at the sample's guess (a guess that finds fewer
+    than beta + 1 is lowered and the pass rerun, so the guess cannot lose a grasp). Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the
+    pass may have left out decide, so the range from that value down by two tie widths
+    is counted and filled exactly instead (:func:`count_window`, :func:`fill`).
+    """
+    beta = cfg["quality"]["beta"]
+    spacing, height, measure = _params(cfg)
+    nbins = cfg["quality"]["histogram_bins"]
+    total = comb(len(w.points), clamps(cfg))
+    below = np.sort(w.sample[w.sample <= v_hi])[::-1]
+    factor = 4.0
+    while True:
+        # start at the sampled quantile expected to hold 4 (beta + 1) grasps (the sample's
+        # top when it cannot place it); when fewer are found there it was too high:
+        # start lower, at 0 in the end
+        rank = int(factor * (beta + 1) / total * len(w.sample)) if total else 0
+        cut = float(below[rank]) if rank < len(below) and factor < 4.0 * 8 ** 3 else 0.0
+        values, grasps = subsets.top_pass(w.points, clamps(cfg), spacing, height, measure, beta + 1, v_hi,
+                                          cut=cut, progress=progress)
+        if len(values) > beta or cut == 0.0:
+            break
+        factor *= 8.0
+    if len(values) > beta:
+        keys = np.sort(tie_key(values, v_hi / (1 + TIE)))
+        if keys[1] == keys[0]:
+            count_window(w, cfg, v_hi, v_lo=max(0.0, float(values.min()) - 2 * TIE * v_hi))
+            fill(w, cfg, v_hi)
+            return
+    # the fill pass's order (first contact, then the walk's: lexicographic), whatever
+    # order the heaps and the merges left
+    order = np.lexsort(grasps.T[::-1]) if len(grasps) else np.arange(0)
+    w.subsets, w.values = grasps[order], values[order]
+    w.v_lo = float(values.min()) if len(values) else 0.0
+    scale = nbins / max(v_hi - w.v_lo, v_hi * TIE)
+    w.hist = np.bincount(np.minimum(((values - w.v_lo) * scale).astype(np.int64), nbins - 1),
+                         minlength=nbins).astype(np.uint32)[None, :]
+    w.bin_lo = 0
+    threshold(w, cfg, v_hi)
 
 
 def histogram_table(qualities, cfg, v_max, sample_bins=100):
@@ -301,8 +360,12 @@ class Progress:
 def count_and_fill(w, cfg, v_hi, log, what="counting"):
     """:func:`count_window` and :func:`fill` of part ``w`` up to ``v_hi`` (``what``: the
     progress line's name for the pass); returns ``w``."""
-    count_window(w, cfg, v_hi, Progress(log, f"quality: part {w.name}: {what}"))
-    fill(w, cfg, v_hi)
+    progress = Progress(log, f"quality: part {w.name}: {what}")
+    if clamps(cfg) >= 4:
+        top_window(w, cfg, v_hi, progress)
+    else:
+        count_window(w, cfg, v_hi, progress)
+        fill(w, cfg, v_hi)
     w.v_hi_used = v_hi
     return w
 

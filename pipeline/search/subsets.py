@@ -37,7 +37,49 @@ from numba import njit, prange
 
 from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_of, suffix_boxes
 
-MODE_MAX, MODE_COUNT, MODE_FILL = 0, 1, 2
+MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
+
+
+@njit(cache=True, inline="always")
+def _heap_put(heap, rows, size, pos, v, idx):
+    """Sift value ``v`` (subset ``idx``) down from ``pos`` into the min-heap ``heap[:size]``
+    (a parent is <= its children), moving each heap row's subset in ``rows`` with it."""
+    nc = idx.shape[0]
+    while True:
+        c = 2 * pos + 1
+        if c >= size:
+            break
+        if c + 1 < size and heap[c + 1] < heap[c]:
+            c += 1
+        if heap[c] >= v:
+            break
+        heap[pos] = heap[c]
+        for m in range(nc):
+            rows[pos, m] = rows[c, m]
+        pos = c
+    heap[pos] = v
+    for m in range(nc):
+        rows[pos, m] = idx[m]
+
+
+@njit(cache=True, inline="always")
+def _heap_push(heap, rows, size, v, idx):
+    """Add ``v`` (subset ``idx``) to the min-heap ``heap[:size]``, which has room; returns
+    the new size."""
+    nc = idx.shape[0]
+    pos = size
+    while pos > 0:
+        parent = (pos - 1) // 2
+        if heap[parent] <= v:
+            break
+        heap[pos] = heap[parent]
+        for m in range(nc):
+            rows[pos, m] = rows[parent, m]
+        pos = parent
+    heap[pos] = v
+    for m in range(nc):
+        rows[pos, m] = idx[m]
+    return size + 1
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -113,11 +155,15 @@ def _non_collinear(d2, nc, height2):
 
 @njit(cache=True, fastmath=FASTMATH)
 def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, top, reach2, mode,
-          v_lo, scale, nbins, bin_lo, hist, subsets, values, w, end):
+          v_lo, scale, nbins, bin_lo, hist, subsets, values, w, end, shared):
     """Every valid subset with first contact ``i`` and measure in ``[cut, top]``, by mode:
     ``MODE_MAX`` returns the largest measure (``cut`` rises with it); ``MODE_COUNT`` adds
     each to ``hist[i, bin]``; ``MODE_FILL`` writes those of bin ``>= bin_lo`` into rows
-    ``w..end-1`` of ``subsets`` and ``values`` and returns the next free row."""
+    ``w..end-1`` of ``subsets`` and ``values`` and returns the next free row; ``MODE_TOP``
+    keeps the ``end`` largest measures ``>= v_lo`` in the min-heap ``values[:w]`` (their
+    subsets in ``subsets[:w]``) and returns its size: once it is full, ``cut`` rises to its minimum, and to ``shared[0]``,
+    a cut any other row may raise (every row's heap minimum is at most the part's
+    ``end``-th largest measure, so pruning below it loses none of them)."""
     n = x.shape[0]
     nb = blo.shape[0]
     idx = np.empty(nc, dtype=np.int64)
@@ -142,6 +188,7 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
     level = 1
     cur[1] = i + 1
     first[1] = i + 1
+    rising = mode == MODE_MAX or mode == MODE_TOP
     while level >= 1:
         if mode == MODE_FILL and w >= end:
             break
@@ -153,7 +200,9 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
         if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
             level -= 1
             continue
-        low = best * (1.0 - SLACK) if mode == MODE_MAX else cut
+        if mode == MODE_TOP and shared[0] > best:
+            best = shared[0]
+        low = best * (1.0 - SLACK) if rising else cut
         if j % BLOCK == 0 or j == first[level]:
             # the block of j: a next contact in its box, the rest after j
             b = j // BLOCK
@@ -204,6 +253,20 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
                 continue
             if v < v_lo or v > top / (1.0 + SLACK):
                 continue
+            if mode == MODE_TOP:
+                if w == end and v <= values[0]:
+                    continue
+                if not _non_collinear(d2, nc, height2):
+                    continue
+                if w < end:
+                    w = _heap_push(values, subsets, w, v, idx)
+                else:
+                    _heap_put(values, subsets, w, 0, v, idx)
+                if w == end and values[0] > best:
+                    best = values[0]
+                    if best > shared[0]:
+                        shared[0] = best
+                continue
             if not _non_collinear(d2, nc, height2):
                 continue
             bb = min(np.int64((v - v_lo) * scale), nbins - 1)
@@ -219,13 +282,13 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
             continue
         # descend if the completions of the new prefix can reach the range
         ub, lb = _bounds(P, mu, l1, nc, slo[j], shi[j], rest - 1, slo[j], shi[j], slo[j], shi[j], measure)
-        low = best * (1.0 - SLACK) if mode == MODE_MAX else cut
+        low = best * (1.0 - SLACK) if rising else cut
         if ub < low or lb > top:
             continue
         level = l1
         cur[level] = j + 1
         first[level] = j + 1
-    if mode == MODE_MAX:
+    if rising:
         return best, w
     return 0.0, w
 
@@ -256,9 +319,78 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
             if i < 0:
                 continue
             best, _ = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
-                            measure, seed, np.inf, np.inf, MODE_MAX, 0.0, 1.0, 1, 0, none2, sub, val, 0, 0)
+                            measure, seed, np.inf, np.inf, MODE_MAX, 0.0, 1.0, 1, 0, none2, sub, val, 0, 0, val)
             row_max[i] = best
     return row_max.max()
+
+
+def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None, chunk_bytes=2**28):
+    """The ``k`` valid ``nc``-subsets of largest measure in ``[cut, v_hi]`` (all of them when
+    there are fewer), in no order: the ``k`` largest up to ``v_hi`` whenever ``k`` are found
+    (a ``cut`` too high returns fewer).
+
+    Rows (first contacts) run in chunks; each row keeps its own ``k`` largest in a
+    min-heap and prunes below the best heap minimum any row has reached (each is at most
+    the ``k``-th largest); between chunks the kept subsets are merged into the part's ``k``
+    largest, whose minimum is the next chunk's cut. A chunk's heaps take at most
+    ``chunk_bytes``.
+
+    Exact above the ``k``-th largest value ``v_k``: every subset of measure ``> v_k`` is
+    returned (a row drops one only when it holds ``k`` larger). Of those *at* ``v_k`` (ties)
+    some may be left out, which one is not fixed.
+
+    Returns
+    -------
+    values : (m,) float64
+        ``m = min(k, count)``.
+    subsets : (m, nc) int32
+        Point indices, ascending.
+    """
+    n = points.shape[0]
+    pairs = (n + 1) // 2
+    per = int(max(1, min(32, chunk_bytes // (2 * k * (8 + 4 * nc)))))
+    values = np.empty(0)
+    rows = np.empty((0, nc), dtype=np.int32)
+    for t0 in range(0, pairs, per):
+        t1 = min(pairs, t0 + per)
+        heaps, subs, sizes = _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1)
+        values = np.concatenate([values] + [heaps[r, :sizes[r]] for r in range(len(sizes))])
+        rows = np.concatenate([rows] + [subs[r, :sizes[r]] for r in range(len(sizes))])
+        if len(values) > k:
+            keep = np.argpartition(values, len(values) - k)[len(values) - k:]
+            values, rows = values[keep], rows[keep]
+        if len(values) == k:
+            cut = max(cut, float(values.min()))
+        if progress is not None:
+            progress(min(n, 2 * t1), n)
+    return values, rows
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1):
+    """:func:`top_pass` on the row pairs ``t0..t1-1``: each row's ``k`` largest measures
+    in ``[cut, v_hi]`` and their subsets, rows ``2 (t - t0) + side`` of ``heaps`` and
+    ``subs`` (``sizes``: how many)."""
+    n = points.shape[0]
+    x, y, z, slo, shi, blo, bhi = _columns(points)
+    top = v_hi * (1.0 + SLACK)
+    reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
+    heaps = np.empty((2 * (t1 - t0), k))
+    subs = np.empty((2 * (t1 - t0), k, nc), dtype=np.int32)
+    sizes = np.zeros(2 * (t1 - t0), dtype=np.int64)
+    shared = np.full(1, cut)
+    hist = np.zeros((1, 1), dtype=np.uint32)
+    for t in prange(t0, t1):
+        for side in range(2):
+            i = row_of(np.int64(t), side, np.int64(n))
+            if i < 0:
+                continue
+            r = 2 * (t - t0) + side
+            _, w = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+                         measure, cut, top, reach2, MODE_TOP, cut, 1.0, 1, 0, hist, subs[r], heaps[r], 0, k,
+                         shared)
+            sizes[r] = w
+    return heaps, subs, sizes
 
 
 def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, progress=None, chunks=16):
@@ -295,7 +427,7 @@ def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbin
             if i < 0:
                 continue
             _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio, measure,
-                  v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0)
+                  v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0, val)
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -329,7 +461,7 @@ def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin
                 continue
             _, w = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
                          measure, cut, top, reach2, MODE_FILL, v_lo, scale, nbins, bin_lo, hist, subsets,
-                         values, offsets[i], offsets[i + 1])
+                         values, offsets[i], offsets[i + 1], values)
             counts[i] = w - offsets[i]
     return subsets, values, counts
 
