@@ -213,22 +213,23 @@ def part_maxima(qualities, cfg, rng, spread):
     return spread.map(part_maximum, [(w, i, cfg) for w, i in zip(qualities, idx)], "quality: part maxima")
 
 
+def _sampled_cut(w, cfg, v_hi, want):
+    """The value of part ``w``'s sample (up to ``v_hi``) expected to have ``want`` grasps
+    at or above it; 0.0 when that is more than the sample places."""
+    total = comb(len(w.points), clamps(cfg))
+    below = np.sort(w.sample[w.sample <= v_hi])[::-1]
+    rank = int(want / total * len(w.sample)) if total else 0
+    return float(below[rank]) if rank < len(below) else 0.0
+
+
 def count_window(w, cfg, v_hi, progress=None, v_lo=None):
     """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps
     (all of them when the part has no more). Without ``v_lo`` the range starts at the
     sampled quantile expected to hold 4 beta grasps and widens until it holds more."""
     beta = cfg["quality"]["beta"]
-    total = comb(len(w.points), clamps(cfg))
-    below = np.sort(w.sample[w.sample <= v_hi])[::-1]
     factor = 4.0
     while True:
-        if v_lo is None:
-            # sampled quantile expected to hold ``factor * beta`` grasps, 0 when that is everything
-            rank = int(factor * beta / total * len(w.sample)) if total else 0
-            lo = float(below[rank]) if rank < len(below) else 0.0
-            lo = min(lo, v_hi * 0.999999)
-        else:
-            lo = v_lo
+        lo = min(_sampled_cut(w, cfg, v_hi, factor * beta), v_hi * 0.999999) if v_lo is None else v_lo
         hist = _histogram_pass(w.points, cfg, lo, v_hi, progress)
         counted = int(hist.sum(dtype=np.int64))
         if counted > beta or lo == 0.0 or v_lo is not None:
@@ -282,22 +283,20 @@ def top_window(w, cfg, v_hi, progress=None):
     A sample cannot place the quantile that holds beta grasps (beta / C(700, 6) = 1e-9 of
     them), so :func:`count_window`'s sampled start would count some 800 beta; this pass
     keeps beta + 1 and only starts its cut at the sample's guess (a guess that finds fewer
-    than beta + 1 is lowered and the pass rerun, so the guess cannot lose a grasp). Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the
-    pass may have left out decide, so the range from that value down by two tie widths
+    than beta + 1 is lowered and the pass rerun, so the guess cannot lose a grasp).
+    Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the pass may have
+    left out decide, so the range from that value down by two tie widths
     is counted and filled exactly instead (:func:`count_window`, :func:`fill`).
     """
     beta = cfg["quality"]["beta"]
     spacing, height, measure = _params(cfg)
     nbins = cfg["quality"]["histogram_bins"]
-    total = comb(len(w.points), clamps(cfg))
-    below = np.sort(w.sample[w.sample <= v_hi])[::-1]
     factor = 4.0
     while True:
         # start at the sampled quantile expected to hold 4 (beta + 1) grasps (the sample's
         # top when it cannot place it); when fewer are found there it was too high:
         # start lower, at 0 in the end
-        rank = int(factor * (beta + 1) / total * len(w.sample)) if total else 0
-        cut = float(below[rank]) if rank < len(below) and factor < 4.0 * 8 ** 3 else 0.0
+        cut = _sampled_cut(w, cfg, v_hi, factor * (beta + 1)) if factor < 4.0 * 8 ** 3 else 0.0
         values, grasps = subsets.top_pass(w.points, clamps(cfg), spacing, height, measure, beta + 1, v_hi,
                                           cut=cut, progress=progress)
         if len(values) > beta or cut == 0.0:
