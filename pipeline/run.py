@@ -4,8 +4,9 @@
 
     out/parts.parquet                        one row per part
     out/boundary/part=<name>/data.parquet    boundary band triangles
-    out/figures/boundary/<name>.png          the band of each part, drawn (Fig. 6)
     out/report.html                          the self-contained report (Figs. 6-8, design table)
+    out/figures/                             its PNGs (report.figures), the band of each part
+                                             in figures/boundary/<name>.png (Fig. 6)
     out/quality/histogram.parquet            VBQM histogram (exact on the window region)
     out/quality/windows.parquet              the window of each part: V_max, Q_max, Q_min
     out/candidates/part=<name>/data.parquet  grasps in the window with feature vectors
@@ -217,9 +218,8 @@ def _boundary(ctx):
     ctx.bands = {p.name: b for p, b in zip(ctx.loaded, bands)}
     _log_bands(ctx)
     ctx.before_writing()
+    figures.clear(ctx.out, keep=[f for f in figures.FOLDERS if f != "boundary"])   # drawn from the old bands
     store.write_partitioned({n: pa.table(b) for n, b in ctx.bands.items()}, ctx.out / "boundary")
-    spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
-                                       for p in ctx.loaded], "boundary: figures")
     return {}
 
 
@@ -402,15 +402,22 @@ def _report(ctx):
     ctx.before_writing()
     result = _result(ctx)
     store.write_text(json.dumps(result, indent=2), ctx.out / "run.json")
-    report.write(ctx.out, ctx.loaded, result, ctx.doc)
+    draw = ctx.cfg["report"]["figures"]
+    # a part's band figure is drawn once per band (the boundary stage removes it with the
+    # band it drew); every other figure is the design's, drawn again
+    figures.clear(ctx.out, keep=["boundary"] if draw else [])
+    if draw:
+        todo = [p for p in ctx.loaded if not figures.boundary_path(ctx.out, p.name).exists()]
+        ctx.spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
+                                               for p in todo], "report: band figures")
+    report.write(ctx.out, ctx.loaded, result, ctx.doc, draw=draw)
     ctx.log(f"report: {ctx.out / 'report.html'}")
     return {}
 
 
 STAGES = (
     Stage("parts", (), ("parts.parquet",), _parts, _parts_back),
-    Stage("boundary", ("parts",), ("boundary/part={part}/data.parquet", "figures/boundary/{part}.png"),
-          _boundary, _boundary_back),
+    Stage("boundary", ("parts",), ("boundary/part={part}/data.parquet",), _boundary, _boundary_back),
     # the quality stage reads the candidate-validity keys (they decide which n-subsets count)
     Stage("quality", ("boundary",), ("quality/histogram.parquet", "quality/windows.parquet"), _quality, _quality_back),
     # the binned feature columns depend on the tolerance and the bins per range

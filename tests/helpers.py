@@ -78,18 +78,6 @@ def family(rng, n_parts=3, per_part=700, flat=False):
     return parts
 
 
-def _frame(p):
-    ex = p[1] - p[0]
-    ex /= np.linalg.norm(ex)
-    ez = np.cross(p[1] - p[0], p[2] - p[0])
-    ez /= np.linalg.norm(ez)
-    return np.array([ex, np.cross(ez, ex), ez])
-
-
-def _sides(p):
-    return np.array([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
-
-
 def _position_ok(ok, grasps, keys, perms, g, pos_tol):
     """``ok (grasps, perms)`` less the relabellings of each grasp whose contacts are more
     than ``pos_tol`` from reference ``g``'s after the best rigid alignment (Kabsch)."""
@@ -109,7 +97,7 @@ def _position_ok(ok, grasps, keys, perms, g, pos_tol):
 def brute_force(grasps, tol, cos_cone, pos_tol=0.0):
     """All pairs, all 6 relabellings of the other grasp, straight from points and axes;
     with ``pos_tol`` also the contacts within it after the best rigid alignment."""
-    perms = [list(p) for p in itertools.permutations(range(3))]
+    perms = np.array(list(itertools.permutations(range(3))))
     keys = list(grasps)
     part = np.array([k[0] for k in keys])
     cand = np.array([k[1] for k in keys])
@@ -117,11 +105,11 @@ def brute_force(grasps, tol, cos_cone, pos_tol=0.0):
     # every relabelling of every grasp: sides (g, 6, 3) and axes in its frame (g, 6, 3, 3)
     sides = np.empty((len(keys), 6, 3))
     local = np.empty((len(keys), 6, 3, 3))
-    for g, k in enumerate(keys):
+    for g, k in enumerate(keys):                  # every relabelling at once: (6, 3, 3)
         p, n, _ = grasps[k]
-        for j, perm in enumerate(perms):
-            sides[g, j] = _sides(p[perm])
-            local[g, j] = n[perm] @ _frame(p[perm]).T
+        pp = p[perms]
+        sides[g] = np.linalg.norm(pp[:, [1, 0, 0]] - pp[:, [2, 2, 1]], axis=2)
+        local[g] = np.einsum("mkc,mjc->mkj", n[perms], _frames(pp))
     best = {}
     for g, (pa_, ca) in enumerate(keys):
         sa, ua = sides[g, 0], local[g, 0]
@@ -256,15 +244,22 @@ def family_n(rng, nc, n_parts=3, per_part=120):
     return parts
 
 
+def _frames(p):
+    """The frame of contacts 0, 1, 2 of each grasp ``p (..., n, 3)``: rows x, y, z (..., 3, 3)."""
+    ex = p[..., 1, :] - p[..., 0, :]
+    ex = ex / np.linalg.norm(ex, axis=-1, keepdims=True)
+    ez = np.cross(p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :])
+    ez = ez / np.linalg.norm(ez, axis=-1, keepdims=True)
+    return np.stack([ex, np.cross(ez, ex), ez], axis=-2)
+
+
 def _chirality(p, tol):
-    ez = np.cross(p[1] - p[0], p[2] - p[0])
-    ez /= np.linalg.norm(ez)
-    out = []
-    for k in range(3, len(p)):
-        h = float(np.dot(p[k] - p[0], ez))
-        near = min(np.linalg.norm(p[k] - p[j]) for j in range(3))
-        out.append(0 if abs(h) <= tol * near else np.sign(h))
-    return np.array(out)
+    """Side of the plane of contacts 0, 1, 2 of each further contact of ``p (..., n, 3)``:
+    -1, +1, or 0 within ``tol`` x its distance to the nearest of the three (..., n - 3)."""
+    ez = _frames(p)[..., 2, :]
+    h = np.einsum("...kc,...c->...k", p[..., 3:, :] - p[..., :1, :], ez)
+    near = np.linalg.norm(p[..., 3:, None, :] - p[..., None, :3, :], axis=-1).min(axis=-1)
+    return np.where(np.abs(h) <= tol * near, 0.0, np.sign(h))
 
 
 def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
@@ -273,7 +268,7 @@ def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
     contact on the other side of the reference plane; with ``pos_tol`` the contacts
     within it after the best rigid alignment."""
     nc = len(next(iter(grasps.values()))[0])
-    perms = [list(p) for p in itertools.permutations(range(nc))]
+    perms = np.array(list(itertools.permutations(range(nc))))
     ij = features.pairs(nc)
     keys = list(grasps)
     part = np.array([k[0] for k in keys])
@@ -282,13 +277,12 @@ def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
     dist = np.empty((len(keys), len(perms), len(ij)))
     local = np.empty((len(keys), len(perms), nc, 3))
     chir = np.empty((len(keys), len(perms), nc - 3))
-    for g, k in enumerate(keys):
+    for g, k in enumerate(keys):                  # every relabelling at once: (n!, n, 3)
         p, n, _ = grasps[k]
-        for j, perm in enumerate(perms):
-            pp = p[perm]
-            dist[g, j] = np.linalg.norm(pp[ij[:, 0]] - pp[ij[:, 1]], axis=1)
-            local[g, j] = n[perm] @ _frame(pp).T
-            chir[g, j] = _chirality(pp, tol)
+        pp, nn = p[perms], n[perms]
+        dist[g] = np.linalg.norm(pp[:, ij[:, 0]] - pp[:, ij[:, 1]], axis=2)
+        local[g] = np.einsum("mkc,mjc->mkj", nn, _frames(pp))    # each axis in its relabelling's frame
+        chir[g] = _chirality(pp, tol)
     best = {}
     for g, (pa_, ca) in enumerate(keys):
         da, ua, cha = dist[g, 0], local[g, 0], chir[g, 0]

@@ -287,7 +287,7 @@ def corner_runs(tmp_path_factory):
     for label, rotate in (("as made", None), ("rotated", {"corners_slots": moved})):
         folder = tmp_path_factory.mktemp("corners")
         examples.write_corner_family(folder / "parts", rotate=rotate)
-        cfg = config.load(None, ["candidates.clamps=4", "quality.beta=20000"])
+        cfg = config.load(None, ["candidates.clamps=4", "quality.beta=20000", "report.figures=false"])
         result = run.run(folder / "parts", folder / "run", cfg, log=lambda m: None)
         result["folder"] = folder / "run"
         out[label] = (result, json.loads((folder / "run" / "design.json").read_text()), rotate or {})

@@ -20,7 +20,7 @@ from pipeline.mesh import examples
 from pipeline.search import cells, triples
 
 ROOT = run.Path(__file__).resolve().parent.parent
-BASE = ["quality.beta=20000"]
+BASE = ["quality.beta=20000", "report.figures=false"]   # the figures are test_report's
 
 
 def _run(folder, out, overrides=()):
@@ -159,7 +159,8 @@ def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
     # one face of the corner holds grasps of up to 4/6 of its best: above 0.75 of Q_max
     # every grasp spans two or three faces, which no flat plate matches
     proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(tmp_path / "r"),
-                           "--set", "descent.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20"],
+                           "--set", "descent.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20",
+                            "--set", "report.figures=false"],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "none common down to the floor" in proc.stdout
@@ -179,26 +180,27 @@ def test_a_spent_time_budget_says_so(flange_family, tmp_path):
 
 def _brute_best(points, normals, keys, u, v_hi, per_slot, spacing, height):
     """Every valid triple with measure <= v_hi whose sorted sides fall in a cell of keys,
-    the per_slot highest per cell and polar class, straight from numpy."""
+    the per_slot highest per cell and polar class, straight from numpy (all triples at once)."""
+    ijk = np.array(list(itertools.combinations(range(len(points)), 3)), dtype=np.int64)
+    v = triples.sample_pass(points, ijk, spacing, height, 1)
+    ijk, v = ijk[(v >= 0) & (v <= v_hi)], v[(v >= 0) & (v <= v_hi)]
+    p = points[ijk]                                                        # (m, 3, 3)
+    s = np.sort(np.stack([np.linalg.norm(p[:, 1] - p[:, 2], axis=1), np.linalg.norm(p[:, 0] - p[:, 2], axis=1),
+                          np.linalg.norm(p[:, 0] - p[:, 1], axis=1)], axis=1), axis=1)
+    b = np.floor(np.log(s) / u).astype(np.int64)
+    key = cells.cell_key(b[:, 0], b[:, 1], b[:, 2])
+    at = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
+    inside = keys[at] == key
+    e = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    cosine = np.abs(np.einsum("mkc,mc->mk", normals[ijk], e))
+    polar = np.degrees(np.arccos(np.minimum(cosine, 1.0)))
+    cls = np.sort(np.minimum((polar // cells.POLAR_BIN).astype(int), 2), axis=1)
+    code = cells.POLAR_CODE[cls[:, 0] * 9 + cls[:, 1] * 3 + cls[:, 2]]
     slots = {}
-    for i, j, k in itertools.combinations(range(len(points)), 3):
-        v = triples.sample_pass(points, np.array([[i, j, k]]), spacing, height, 1)[0]
-        if v < 0 or v > v_hi:
-            continue
-        p = points[[i, j, k]]
-        s = np.sort([np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2]), np.linalg.norm(p[0] - p[1])])
-        b = np.floor(np.log(s) / u).astype(np.int64)
-        key = cells.cell_key(b[0], b[1], b[2])
-        at = np.searchsorted(keys, key)
-        if at >= len(keys) or keys[at] != key:
-            continue
-        e = np.cross(p[1] - p[0], p[2] - p[0])
-        e /= np.linalg.norm(e)
-        polar = np.degrees(np.arccos(np.minimum(np.abs(normals[[i, j, k]] @ e), 1.0)))
-        cls = np.sort(np.minimum((polar // cells.POLAR_BIN).astype(int), 2))
-        slot = (at, cells.POLAR_CODE[cls[0] * 9 + cls[1] * 3 + cls[2]])
-        slots.setdefault(slot, []).append(v)
-    return {s: sorted(v, reverse=True)[:per_slot] for s, v in slots.items()}
+    for a, c, x in zip(at[inside].tolist(), code[inside].tolist(), v[inside].tolist()):
+        slots.setdefault((a, c), []).append(x)
+    return {s: sorted(x, reverse=True)[:per_slot] for s, x in slots.items()}
 
 
 def test_compatible_best_equals_brute_force():

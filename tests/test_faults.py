@@ -15,7 +15,7 @@ from pipeline import run
 from pipeline.core import config
 
 ROOT = run.Path(__file__).resolve().parent.parent
-FAST = ["--set", "quality.beta=20000"]
+FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false"]
 
 
 def _cli(*args, **kw):
@@ -32,7 +32,7 @@ def _design(out):
 @pytest.fixture(scope="module")
 def reference(example_family, tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
-    cfg = config.load(None, ["quality.beta=20000"])
+    cfg = config.load(None, ["quality.beta=20000", "report.figures=false"])
     run.run(example_family, out, cfg, log=lambda m: None)
     return _design(out)
 

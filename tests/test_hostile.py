@@ -114,7 +114,8 @@ def test_repairable_mesh_faults(example_family, tmp_path):
     f = np.vstack([f, f[:7][:, [1, 2, 0]], [[f[0, 0], f[0, 1], f[0, 1]]]])   # 7 duplicates, 1 degenerate
     (family / "plate_hole.off").write_bytes(off(v, f))
     out = tmp_path / "run"
-    assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    assert cli.main(["run", str(family), "--out", str(out), "--quiet", "--set", "quality.beta=20000",
+                     "--set", "report.figures=false"]) == 0
     result = json.loads((out / "run.json").read_text())
     assert result["common"]
     assert any("dropped 1 zero-area and 7 duplicate triangles" in w for w in result["warnings"])

@@ -243,7 +243,8 @@ def ranked_run(example_family, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("ranked")
     cfg = config.load(Path(__file__).resolve().parent.parent / "configs" / "default.toml",
-                      ["quality.beta=20000", "cover.rank=epsilon", "cover.physics_top=12"])
+                      ["quality.beta=20000", "cover.rank=epsilon", "cover.physics_top=12",
+                       "report.figures=false"])
     return out, run.run(example_family, out, cfg, log=lambda m: None)
 
 
@@ -273,7 +274,7 @@ def test_rank_by_sag_without_a_common_grasp_keeps_the_minimum_cover(tmp_path):
     from pipeline.mesh import examples
 
     examples.write_flange_family(tmp_path / "parts")
-    sets = ["descent.enabled=false", "quality.beta=20000"]
+    sets = ["descent.enabled=false", "quality.beta=20000", "report.figures=false"]
     by_q = run.run(tmp_path / "parts", tmp_path / "q", config.load(None, sets), log=lambda m: None)
     res = run.run(tmp_path / "parts", tmp_path / "sag", config.load(None, sets + ["cover.rank=sag",
                                                                                   "cover.physics_top=30"]),

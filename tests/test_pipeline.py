@@ -12,7 +12,7 @@ from pipeline.mesh import examples
 
 from helpers import off, rotation
 
-FAST = ["quality.beta=20000"]
+FAST = ["quality.beta=20000", "report.figures=false"]   # the figures are test_report's
 
 
 def _run(parts, out, overrides=FAST, path="configs/default.toml"):
@@ -72,7 +72,7 @@ def test_rigid_motion_and_shuffled_faces(example_family, tmp_path):
 
 
 def test_doors4_paper(shared, tmp_path):
-    result = _run(shared / "parts" / "doors4", tmp_path / "doors", overrides=[], path="configs/paper.toml")
+    result = _run(shared / "parts" / "doors4", tmp_path / "doors", overrides=["report.figures=false"], path="configs/paper.toml")
     assert result["common"], result
     assert 2100 <= min(result["boundary_triangles"].values())
     assert max(result["boundary_triangles"].values()) <= 2450
@@ -120,7 +120,8 @@ def test_bad_parts_folder(example_family, tmp_path, capsys, folder, words):
 def good_run(example_family, tmp_path_factory):
     """A complete run, the run folder that bad input must leave untouched."""
     out = tmp_path_factory.mktemp("good") / "out"
-    assert cli.main(["run", str(example_family), "--out", str(out), "--quiet", "--set", "quality.beta=20000"]) == 0
+    assert cli.main(["run", str(example_family), "--out", str(out), "--quiet", "--set", "quality.beta=20000",
+                     "--set", "report.figures=false"]) == 0
     return out
 
 

@@ -21,8 +21,11 @@ from local_cluster import LocalCluster, free_port
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ["--config", str(ROOT / "configs" / "default.toml")]
 BETA = ["--set", "quality.beta=20000"]    # as the plates_run fixture
-FAST = ["--set", "quality.beta=5000"]
+FAST = ["--set", "quality.beta=5000", "--set", "report.figures=false"]
 pytestmark = pytest.mark.ray
+# a guard against a hang, not a speed test: on two cores a run on the test cluster took 43 s
+# alone and over 300 s beside the suite's other worker (Ray's nodes share its cores)
+RUN_TIMEOUT_S = 900
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +101,7 @@ def _kill_when(title, ready=lambda: True, times=1, timeout=120):
 def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_path):
     out = tmp_path / "ray"
     proc = _run(example_family, "--out", out, *BETA, ray=cluster["address"])
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert proc.returncode == 0, stderr
     assert "2 ranges of their first side bin" in stderr     # the join was split over both nodes' CPUs
     _same_run(plates_run, out)
@@ -107,10 +110,10 @@ def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_pat
 def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_family, tmp_path):
     full = ["--set", "matches.mode=full", *FAST]
     local = _run(example_family, "--out", tmp_path / "local", *full)
-    assert local.wait(timeout=300) == 0
+    assert local.wait(timeout=RUN_TIMEOUT_S) == 0
     proc = _run(example_family, "--out", tmp_path / "ray", *full, ray=cluster["address"])
     killed = _kill_when("ray::JoinRange.search")         # a range's actor, in the middle of its search
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert killed, "no join range was seen running: the kill did not happen"
     assert proc.returncode == 0, stderr
     _same_run(tmp_path / "local", tmp_path / "ray")
@@ -125,12 +128,12 @@ def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp
     examples.write_family(broken, ["plate_hole"])
     (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
     local = _nightly(root, "--out", tmp_path / "local", "--quiet", *FAST)
-    assert local.wait(timeout=300) == 1
+    assert local.wait(timeout=RUN_TIMEOUT_S) == 1
     proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", *FAST, ray=cluster["address"])
     # the family's worker dies after the family's window is written: the retry resumes
     manifest = tmp_path / "ray" / "three" / "manifest.json"
     killed = _kill_when("ray::smcog family three", ready=lambda: manifest.exists() and '"quality"' in manifest.read_text())
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert killed and proc.returncode == 1, stderr
     assert "nightly: 3 families, 1 failed: broken" in stdout
     ray_rows, local_rows = (_rows(tmp_path / o / "nightly.parquet") for o in ("ray", "local"))
@@ -146,7 +149,7 @@ def test_family_whose_worker_dies_on_every_try_is_reported_failed(cluster, tmp_p
     examples.write_family(root / "plates", ["plate_hole", "plate_frame"])
     proc = _nightly(root, "--out", tmp_path / "out", "--quiet", *FAST, ray=cluster["address"])
     killed = _kill_when("ray::smcog family doomed", times=3)
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert len(killed) == 3 and proc.returncode == 1, stderr
     rows = {r["family"]: r for r in pq.read_table(tmp_path / "out" / "nightly.parquet").to_pylist()}
     assert rows["doomed"]["status"] == "failed" and "died on each of its 3 tries" in rows["doomed"]["error"]

@@ -56,7 +56,7 @@ def test_openamr_thin_solids(shared, tmp_path):
 
 def test_step_family_with_a_forbidden_zone(shared, tmp_path):
     folder = shared / "parts" / "step3"
-    free, _ = _run(folder, tmp_path / "free")
+    free, _ = _run(folder, tmp_path / "free", ["report.figures=false"])
     _check_design(tmp_path / "free", free, ["angle_c", "plate_a", "plate_b"])
     doc = json.loads((tmp_path / "free" / "design.json").read_text())
     # forbid the spot where the free design puts its first clamp on plate_a
@@ -64,7 +64,7 @@ def test_step_family_with_a_forbidden_zone(shared, tmp_path):
     toml = tmp_path / "zone.toml"
     toml.write_text((ROOT / "configs" / "default.toml").read_text()
                     + f'\n[[boundary.forbidden]]\npart = "plate_a"\nsphere = [{spot[0]}, {spot[1]}, {spot[2]}, 40.0]\n')
-    cfg = config.load(toml)
+    cfg = config.load(toml, ["report.figures=false"])
     zoned = run.run(folder, tmp_path / "zoned", cfg, log=lambda m: None)
     doc = _check_design(tmp_path / "zoned", zoned, ["angle_c", "plate_a", "plate_b"])
     for g in doc["grasps"]:
@@ -79,7 +79,7 @@ def test_shells_mixed_family(shared, tmp_path):
     folder = shared / "real" / "shells"
     # the paper's single window: the coarse hood's own window serves it (the descent below
     # the window finds one grasp for all five, bench/bench_descent.py)
-    result, _ = _run(folder, tmp_path / "r", ["descent.enabled=false"])
+    result, _ = _run(folder, tmp_path / "r", ["descent.enabled=false", "report.figures=false"])
     names = [f.stem for f in sorted(folder.iterdir())]
     doc = _check_design(tmp_path / "r", result, names)
     # the coarse hood has no triple in the family window: it gets its own

@@ -59,3 +59,42 @@ def test_design_carries_approach_directions_and_rotary_dof(plates_run):
                 row = next(x for x in rows if x["grasp"] == gi and x["part"] == name and x["clamp"] == k)
                 assert np.allclose([row["approach_x"], row["approach_y"], row["approach_z"]], a)
                 assert row["rotary_dof"] == g["rotary_dof"][k]
+
+
+
+def _pngs(out):
+    return sorted(str(p.relative_to(out)) for p in (out / "figures").rglob("*.png"))
+
+
+def _rerun(family, folder, out, sets):
+    """``folder`` (a complete run) copied to ``out`` and run again with ``sets``."""
+    import shutil
+
+    from pipeline import run
+    from pipeline.core import config
+
+    shutil.copytree(folder, out)
+    cfg = config.load(run.Path(__file__).resolve().parent.parent / "configs" / "default.toml",
+                      ["quality.beta=20000", *sets])
+    return run.run(family, out, cfg, log=lambda m: None)
+
+
+def test_figures_off_draws_none_and_on_again_draws_all(example_family, plates_run, tmp_path):
+    """report.figures = false leaves no PNG and no image in the page (tables and the 3D
+    view stay); switched on again, the report draws every figure, the bands' included."""
+    _rerun(example_family, plates_run, tmp_path / "off", ["report.figures=false"])
+    page = (tmp_path / "off" / "report.html").read_text()
+    assert _pngs(tmp_path / "off") == [] and "<img" not in page
+    assert "report.figures = false" in page and "rotary DoF needed" in page and 'class="viewer"' in page
+    _rerun(example_family, tmp_path / "off", tmp_path / "on", [])
+    assert _pngs(tmp_path / "on") == _pngs(plates_run) and len(_pngs(plates_run)) == 13
+    assert (tmp_path / "on" / "report.html").read_text().count("<img") == 13
+
+
+def test_a_new_band_redraws_its_figure(example_family, plates_run, tmp_path):
+    """The band figures are drawn once per band: a rerun with other boundary layers draws
+    them again (the boundary stage removes those of the old band)."""
+    _rerun(example_family, plates_run, tmp_path / "r", ["boundary.layers=4"])
+    for name in examples.SHAPES:
+        png = f"figures/boundary/{name}.png"
+        assert (tmp_path / "r" / png).read_bytes() != (plates_run / png).read_bytes(), name

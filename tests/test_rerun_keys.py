@@ -11,7 +11,7 @@ import pytest
 from pipeline import run
 from pipeline.core import config
 
-BASE = ["quality.beta=5000"]
+BASE = ["quality.beta=5000", "report.figures=false"]   # the figures are test_report's
 # another valid value for every key of the stages that cache (a new key must be added)
 OTHER = {
     "boundary.layers": 4,
@@ -47,8 +47,10 @@ OTHER = {
     "physics.poisson": 0.33,
     "physics.density_kg_m3": 2700.0,
     "physics.thickness_mm": 1.5,
+    "report.figures": True,
 }
-KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches", "descent", "cover", "physics")
+KEYS = [f"{s}.{k}" for s in ("boundary", "quality", "candidates", "matches", "descent", "cover", "physics",
+                                              "report")
         for k in config.DEFAULTS[s]]
 # every table a stage after parts writes, with the columns that order its rows
 TABLES = {"boundary": ["part", "face"], "quality/windows.parquet": ["part"],

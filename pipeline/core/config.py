@@ -123,6 +123,8 @@ SCHEMA = (
        lo=0, lo_open=True),
     _k("physics.thickness_mm", 1.0, "float", "thickness of open-surface parts (thin solids: measured, 2V/A)",
        "cover design", lo=0, lo_open=True),
+    _k("report.figures", True, "bool", "draw the PNG figures (Figs. 6-8, the overlays, the sag); false: "
+       "`report.html` holds the tables and the 3D view only (a batch that reads the tables)", "report"),
 )
 
 KEYS = {k.name: k for k in SCHEMA}

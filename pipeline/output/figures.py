@@ -97,6 +97,18 @@ def boundary_path(out, name):
     return Path(out) / "figures" / "boundary" / (store.part_name(name) + ".png")
 
 
+FOLDERS = ("boundary", "quality", "grasps", "overlay", "sag")   # out/figures/<folder>/*.png
+
+
+def clear(out, keep=()):
+    """Remove the PNGs of ``out/figures/<folder>`` for every folder of :data:`FOLDERS` not
+    in ``keep`` (a report drawn again leaves no figure of an earlier design behind)."""
+    for folder in FOLDERS:
+        if folder not in keep:
+            for png in (Path(out) / "figures" / folder).glob("*.png"):
+                png.unlink()
+
+
 def deflection_figure(part, pl, field, gi, path):
     """The sag of one placement: the deflection at the plate's vertices over the part's
     best-fit plane, the pads, and where the sag is largest."""
@@ -126,9 +138,11 @@ def quality_figure(name, hist, window, path):
     e = {c: v[exact] for c, v in hist.items()}
     # densities (grasps per unit Q): the sampled and the exact bins differ in width
     if len(s["count"]):
-        w = s["q_hi"] - s["q_lo"]
-        ax.bar(s["q_lo"], np.where(s["count"] > 0, s["count"] / w, np.nan), width=w, align="edge",
-               color="#9db4cf", label="all valid grasps (sampled)")
+        # the sampled bins tile [0, 1]: one filled step patch, not a bar (a patch) per bin
+        o = np.argsort(s["q_lo"], kind="stable")
+        lo, hi, n = s["q_lo"][o], s["q_hi"][o], s["count"][o]
+        ax.stairs(np.where(n > 0, n / (hi - lo), np.nan), np.r_[lo, hi[-1:]], fill=True, color="#9db4cf",
+                  label="all valid grasps (sampled)")
     if len(e["count"]):
         w = e["q_hi"] - e["q_lo"]
         ax.step(e["q_lo"], np.where(e["count"] > 0, e["count"] / w, np.nan), where="post", color="#b2182b",

@@ -128,8 +128,8 @@ def _descent_section(d):
             f"{html.escape(descent.verdict(d))}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
 
 
-def write(out, loaded, result, doc):
-    """Write ``out/report.html`` and the Fig. 7 and Fig. 8 PNGs; return the report path.
+def write(out, loaded, result, doc, draw=True):
+    """Write ``out/report.html`` and (``draw``) the Fig. 7 and Fig. 8 PNGs; return the report path.
 
     Parameters
     ----------
@@ -140,6 +140,9 @@ def write(out, loaded, result, doc):
         The run summary.
     doc : dict
         The design document.
+    draw : bool
+        ``report.figures``: draw the PNGs (the band figures, Fig. 6, are drawn before);
+        without, the page says so at its top and holds the tables and the 3D view.
     """
     import pyarrow.parquet as pq
 
@@ -154,13 +157,24 @@ def write(out, loaded, result, doc):
         t = pq.read_table(out / "deflection.parquet")
         deflection = {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
     sections = []
+
+    def figure(path, alt, draw_it, *args):
+        """The figure at ``path`` (drawn now by ``draw_it(*args, path)``) as an image, or ''."""
+        if not draw:
+            return ""
+        if draw_it is not None:
+            draw_it(*args, path)
+        return _img(path, alt)
+
     title = ("common grasp for all parts" if result["common"] else
              f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
     warn = "".join(f'<p class="warn">warning: {html.escape(w)}</p>' for w in result.get("warnings", []))
     sections.append(f"<h1>smcog run: {html.escape(title)}</h1>{warn}"
                     f"<p>{len(loaded)} parts; window Q_min = {result['window']['q_min']:.4g}, "
                     f"Q_max = {result['window']['q_max']:.4g}; {result['verified_placements']} placements "
-                    f"verified; {result['seconds']['total']:.1f} s.</p>")
+                    f"verified; {result['seconds']['total']:.1f} s.</p>"
+                    + ("" if draw else "<p>Figures off (report.figures = false): the tables and the 3D view "
+                                       "only.</p>"))
     if doc["grasps"]:
         bands = {}
         for p in loaded:
@@ -169,12 +183,11 @@ def write(out, loaded, result, doc):
                 bands[p.name] = pq.read_table(f, columns=["face"])["face"].to_numpy()
         overlays = []
         for gi in range(len(doc["grasps"])):
-            path = out / "figures" / "overlay" / f"grasp-{gi}.png"
-            figures.overlay_figure(doc, by_name, gi, path)
-            overlays.append(_img(path, f"overlay of grasp {gi}"))
-        sections.append(viewer.section(doc, by_name, bands)
-                        + "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
-                        + "".join(overlays) + "</section>")
+            overlays.append(figure(out / "figures" / "overlay" / f"grasp-{gi}.png", f"overlay of grasp {gi}",
+                                   figures.overlay_figure, doc, by_name, gi))
+        sections.append(viewer.section(doc, by_name, bands) + ("" if not draw else
+                        "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
+                        + "".join(overlays) + "</section>"))
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
         "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
         "t_junction_edges", "components", "units"]) + "</section>")
@@ -195,15 +208,15 @@ def write(out, loaded, result, doc):
                 phys = physics_rows(g)
                 html_g.append("<h4>Physics per part</h4>" + _table(phys, list(phys[0])))
             for name, pl in g["placements"].items():
-                path = out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png"
-                figures.grasp_figure(by_name[name], pl, gi, path)
-                html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + _img(path, f"grasp {gi} on {name}"))
+                html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + figure(
+                    out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png", f"grasp {gi} on {name}",
+                    figures.grasp_figure, by_name[name], pl, gi))
                 if deflection is not None:
                     mine = (deflection["grasp"] == gi) & (deflection["part"] == name)
                     if mine.any() and pl["sag_mm"] is not None:
-                        path = out / "figures" / "sag" / f"{gi}-{store.part_name(name)}.png"
-                        figures.deflection_figure(by_name[name], pl, {c: v[mine] for c, v in deflection.items()}, gi, path)
-                        html_g.append(_img(path, f"sag of grasp {gi} on {name}"))
+                        html_g.append(figure(out / "figures" / "sag" / f"{gi}-{store.part_name(name)}.png",
+                                             f"sag of grasp {gi} on {name}", figures.deflection_figure, by_name[name],
+                                             pl, {c: v[mine] for c, v in deflection.items()}, gi))
         sections.append("<section><h2>Design (gripper frame, mm)</h2>"
                         "<p>Approach: the direction, in the gripper frame, from which each clamp slides "
                         f"onto the sheet edge on that part. A clamp whose approach directions spread by more "
@@ -213,15 +226,17 @@ def write(out, loaded, result, doc):
     fig6, fig7 = [], []
     for p in loaded:
         b = figures.boundary_path(out, p.name)
-        if b.exists():
-            fig6.append(f"<h4>{html.escape(p.name)}</h4>" + _img(b, f"boundary band of {p.name}"))
-        if p.name in windows:
-            path = out / "figures" / "quality" / f"{store.part_name(p.name)}.png"
+        if draw and b.exists():
+            fig6.append(f"<h4>{html.escape(p.name)}</h4>" + figure(b, f"boundary band of {p.name}", None))
+        if draw and p.name in windows:
             mine = hist["part"] == p.name
-            figures.quality_figure(p.name, {c: v[mine] for c, v in hist.items()}, windows[p.name], path)
-            fig7.append(f"<h4>{html.escape(p.name)}</h4>" + _img(path, f"VBQM distribution of {p.name}"))
-    sections.append("<section><h2>Boundary bands (Fig. 6)</h2>" + "".join(fig6) + "</section>")
-    sections.append("<section><h2>VBQM distributions and the window (Fig. 7)</h2>" + "".join(fig7) + "</section>")
+            fig7.append(f"<h4>{html.escape(p.name)}</h4>" + figure(
+                out / "figures" / "quality" / f"{store.part_name(p.name)}.png", f"VBQM distribution of {p.name}",
+                figures.quality_figure, p.name, {c: v[mine] for c, v in hist.items()}, windows[p.name]))
+    if draw:
+        sections.append("<section><h2>Boundary bands (Fig. 6)</h2>" + "".join(fig6) + "</section>")
+        sections.append("<section><h2>VBQM distributions and the window (Fig. 7)</h2>" + "".join(fig7)
+                        + "</section>")
     sections.append("<section><h2>Window per part</h2>" + _table(list(windows.values()), [
         "part", "boundary_triangles", "q_max_part", "q_min_part", "window_source", "candidates"]) + "</section>")
     sections.append(_descent_section(result.get("descent") or {}))
