@@ -57,3 +57,24 @@ def test_quiet_prints_no_bar_on_a_terminal(example_family, tmp_path):
     assert rc == 0
     assert not re.search(r"\d+%\|", text) and "report:" not in text
     assert "common grasp" in text
+
+
+def _lines(monkeypatch, steps):
+    """What an :class:`Every` logs for ``steps``: (seconds since the start, done, total)."""
+    from pipeline.core import progress
+
+    clock = iter([t for t, _, _ in steps])
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    out, every = [], progress.Every(seconds=2.0)
+    for _, done, total in steps:
+        every(out.append, "pass", done, total, "parts")
+    return out
+
+
+def test_a_pass_done_at_once_logs_no_rate(monkeypatch):
+    assert _lines(monkeypatch, [(5.0, 3, 3)]) == ["pass: parts 3/3"]
+
+
+def test_a_slow_pass_logs_its_rate_to_two_digits(monkeypatch):
+    got = _lines(monkeypatch, [(0.0, 0, 3), (40.0, 1, 3), (120.0, 3, 3)])
+    assert got == ["pass: parts 1/3 (0.025 parts/s, ETA 80 s)", "pass: parts 3/3 (0.025 parts/s, ETA 0 s)"]

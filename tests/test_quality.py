@@ -1,4 +1,5 @@
 """The exact window (eqs. 6-8) against a numpy count over every triple."""
+import time
 from itertools import combinations
 
 import numpy as np
@@ -70,6 +71,7 @@ def test_histogram_in_chunks_reports_progress_and_counts_the_same():
     assert all(a[0] < b[0] for a, b in zip(calls, calls[1:]))
     p = quality.Progress(lines.append, "quality: part x: counting", every=0.0)
     for d, n in calls:
+        time.sleep(0.003)                  # a pass that takes time (an instant one logs no rate)
         p(d, n)
     assert "rows 120/120" in lines[-1] and "rows/s, ETA" in lines[-1]
 

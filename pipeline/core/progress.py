@@ -55,8 +55,16 @@ class TerminalLog:
             del self.bars[what]
 
 
+def _rate(r):
+    """A rate as people read it: whole numbers from 10 up, else two significant digits."""
+    return f"{r:,.0f}" if r >= 10 else f"{r:.2g}"
+
+
 class Every:
-    """The plain log's progress: a line at most every ``seconds``, and at the end."""
+    """The plain log's progress: a line at most every ``seconds``, and at the end; the rate
+    and ETA once the pass has run :attr:`INSTANT_S` (before, a rate would be noise)."""
+
+    INSTANT_S = 0.01
 
     def __init__(self, seconds=2.0):
         self.seconds = seconds
@@ -68,9 +76,13 @@ class Every:
         if now - self.last.get(what, t0) < self.seconds and done < total:
             return
         self.last[what] = now
-        rate = done / max(now - t0, 1e-9)
-        eta = (total - done) / rate if rate > 0 else float("inf")
-        log(f"{what}: {unit} {done:,}/{total:,} ({rate:,.0f} {unit}/s, ETA {eta:.0f} s)")
+        elapsed = now - t0
+        if elapsed < self.INSTANT_S:       # no time to measure a rate over
+            log(f"{what}: {unit} {done:,}/{total:,}")
+        else:
+            rate = done / elapsed
+            eta = (total - done) / rate if rate > 0 else float("inf")
+            log(f"{what}: {unit} {done:,}/{total:,} ({_rate(rate)} {unit}/s, ETA {eta:.0f} s)")
         if done >= total:
             self.t0.pop(what, None)
             self.last.pop(what, None)
