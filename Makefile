@@ -34,10 +34,9 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
 	  apt-get install -y -qq chromium) >/dev/null 2>&1 || echo "note: chromium not installed; the browser test will skip"; }
 
-# one pytest-xdist worker per core; a test file runs whole on one worker, so its module fixtures run once;
-# the longest files first (tests/conftest.py FIRST), not the files of the most tests
+# one pytest-xdist worker per core; a test file runs whole on one worker, so its module fixtures run once
 test: venv browser
-	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder tests
+	$(PY) -m pytest -q -n auto --dist loadfile tests
 
 nightly: venv
 	@test -n "$(ROOT)" || { echo "usage: make nightly ROOT=folder-of-families [OUT=runs/nightly]"; exit 2; }

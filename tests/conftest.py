@@ -9,20 +9,6 @@ sys.path.insert(0, str(ROOT))
 SHARED = ROOT.parent / "shared"
 
 
-# the files of the longest whole runs, started first: pytest-xdist hands out files in
-# collection order, and a long file started last leaves the other core idle at the end
-FIRST = ("test_real.py", "test_descent.py", "test_ray.py", "test_rerun_keys.py")
-
-
-def pytest_collection_modifyitems(items):
-    """The files of :data:`FIRST` first, in that order; the rest as collected."""
-    def rank(item):
-        name = item.path.name
-        return FIRST.index(name) if name in FIRST else len(FIRST)
-
-    items.sort(key=rank)          # stable: each file's tests keep their order
-
-
 def pytest_configure(config):
     config.addinivalue_line("markers", "ray: runs on a real local Ray cluster (tests/test_ray.py); CI sets "
                                        "SMCOG_REQUIRE_RAY so that a cluster that cannot start fails, not skips")
