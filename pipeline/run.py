@@ -218,7 +218,7 @@ def _boundary(ctx):
     ctx.bands = {p.name: b for p, b in zip(ctx.loaded, bands)}
     _log_bands(ctx)
     ctx.before_writing()
-    figures.clear(ctx.out, keep=[f for f in figures.FOLDERS if f != "boundary"])   # drawn from the old bands
+    figures.clear(ctx.out, ["boundary"])        # drawn from the old bands
     store.write_partitioned({n: pa.table(b) for n, b in ctx.bands.items()}, ctx.out / "boundary")
     return {}
 
@@ -405,7 +405,7 @@ def _report(ctx):
     draw = ctx.cfg["report"]["figures"]
     # a part's band figure is drawn once per band (the boundary stage removes it with the
     # band it drew); every other figure is the design's, drawn again
-    figures.clear(ctx.out, keep=["boundary"] if draw else [])
+    figures.clear(ctx.out, figures.DESIGN_FOLDERS if draw else figures.FOLDERS)
     if draw:
         todo = [p for p in ctx.loaded if not figures.boundary_path(ctx.out, p.name).exists()]
         ctx.spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))

@@ -97,16 +97,16 @@ def boundary_path(out, name):
     return Path(out) / "figures" / "boundary" / (store.part_name(name) + ".png")
 
 
-FOLDERS = ("boundary", "quality", "grasps", "overlay", "sag")   # out/figures/<folder>/*.png
+DESIGN_FOLDERS = ("quality", "grasps", "overlay", "sag")   # drawn by every report
+FOLDERS = ("boundary",) + DESIGN_FOLDERS                    # out/figures/<folder>/*.png
 
 
-def clear(out, keep=()):
-    """Remove the PNGs of ``out/figures/<folder>`` for every folder of :data:`FOLDERS` not
-    in ``keep`` (a report drawn again leaves no figure of an earlier design behind)."""
-    for folder in FOLDERS:
-        if folder not in keep:
-            for png in (Path(out) / "figures" / folder).glob("*.png"):
-                png.unlink()
+def clear(out, folders):
+    """Remove the PNGs of ``out/figures/<folder>`` for each of ``folders`` (a subset of
+    :data:`FOLDERS`), so that no figure of an earlier band or design stays behind."""
+    for folder in folders:
+        for png in (Path(out) / "figures" / folder).glob("*.png"):
+            png.unlink()
 
 
 def deflection_figure(part, pl, field, gi, path):
