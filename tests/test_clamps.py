@@ -150,6 +150,65 @@ def test_top_pass_is_the_kth_largest_of_every_subset(measure):
             assert np.sort(values)[::-1] == pytest.approx(below[:k], rel=1e-12)
 
 
+def _turned_lattice():
+    """A 9 x 5 lattice of 10 mm pitch (its short sides exactly 40 mm, the spacing limit
+    used below at 4 clamps), turned 35 degrees and moved far from the origin, sorted along x."""
+    g = np.array([(i * 10.0, j * 10.0, 0.0) for i in range(9) for j in range(5)])
+    a = np.radians(35.0)
+    r = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    pts = g @ r.T + [1200.0, -700.0, 300.0]
+    return np.ascontiguousarray(pts[np.argsort(pts[:, 0], kind="stable")])
+
+
+@pytest.mark.parametrize("nc", [4, 5])
+def test_principal_frame_passes_give_the_points_own_answer(nc):
+    """frame_max and frame_top (the walk in the principal axes) return what max_pass and
+    top_pass return on the points themselves, to the bit: the same maximum, the same
+    multiset of top values and the same subsets above the k-th value, on a turned lattice
+    whose exact ties and exact 40 mm spacings a rotation's float noise would move."""
+    pts = _turned_lattice()
+    sp = 40.0 if nc == 4 else 30.0
+    frame, order, thickness = subsets.principal_frame(pts)
+    assert thickness < 1e-12
+    assert np.allclose(pts[order] - pts[order].mean(axis=0), frame @ np.linalg.svd(
+        pts - pts.mean(axis=0), full_matrices=False)[2], atol=1e-9)
+    v, idx = _all_values(pts, nc, sp, 0.05, "trace")
+    near_v, near = _all_values(pts, nc, sp * (1 - 1e-9), 0.05, "trace")
+    assert subsets.frame_max(pts, frame, order, nc, sp, 0.05, 1, -1.0) == subsets.max_pass(pts, nc, sp, 0.05, 1, -1.0)
+    assert subsets.frame_max(pts, frame, order, nc, sp, 0.05, 1, -1.0) == pytest.approx(v.max(), rel=1e-12)
+    s = np.unique(v)[::-1]
+    for v_hi in (np.inf, float(s[3]), float(s[min(10, len(s) - 2)] + s[min(11, len(s) - 1)]) / 2):
+        for k in (1, 50, 3000):
+            want_v, want = subsets.top_pass(pts, nc, sp, 0.05, 1, k, v_hi)
+            got_v, got = subsets.frame_top(pts, frame, order, nc, sp, 0.05, 1, k, v_hi)
+            assert np.array_equal(np.sort(got_v), np.sort(want_v)), (v_hi, k)
+            kth = want_v.min()
+            assert {tuple(r) for r in got[got_v > kth].tolist()} == {tuple(r) for r in want[want_v > kth].tolist()}
+            # (numpy sums in another order: an exact 40 mm pair may fall a hair below 40, a value a hair above v_hi)
+            assert {tuple(r) for r in got.tolist()} <= {tuple(r) for r in near[near_v <= v_hi * (1 + 1e-12)].tolist()}
+
+
+def test_only_flat_parts_walk_their_principal_frame():
+    """A flat turned lattice gets a principal frame; the same lattice bent on a cylinder
+    (thickness 0.14; doors4's curved panels, 0.054-0.069, walked several times slower
+    turned) keeps its own."""
+    flat = _turned_lattice()
+    x = flat[:, 0] - flat[:, 0].mean()
+    bent = np.column_stack([x, flat[:, 1], 300.0 - np.sqrt(300.0 ** 2 - (2 * x) ** 2)])
+    got = {name: w.frame is not None for name, w in zip(
+        ("flat", "bent"), quality.prepare({n: {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}
+                                           for n, p in (("flat", flat), ("bent", bent))}))}
+    assert got == {"flat": True, "bent": False}
+    assert subsets.principal_frame(bent)[2] > quality.FLAT
+
+
+def test_principal_frame_refuses_the_paper_measure():
+    pts = _turned_lattice()
+    frame, order, _ = subsets.principal_frame(pts)
+    with pytest.raises(ValueError, match="not the trace"):
+        subsets.frame_top(pts, frame, order, 4, 40.0, 0.05, 0, 10, np.inf)
+
+
 def _grasp(rng, nc):
     p = np.column_stack([rng.uniform(0, 500, nc), rng.uniform(0, 300, nc), rng.uniform(-40, 40, nc)])
     n = rng.normal(size=(nc, 3)) + [0, 0, 2]

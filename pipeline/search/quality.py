@@ -23,6 +23,9 @@ from ..core.spread import Serial
 from . import subsets, triples
 
 BYTES_PER_CANDIDATE = 400  # fill + candidates + features + join state, measured on doors4
+FLAT = 0.01                # a part is flat when its third principal extent is at most this
+                           # of its first: the n >= 4 trace passes then walk its principal
+                           # frame (blanks: 0; curved doors, 0.054-0.069, walk slower there)
 TIE = 1e-10                # values within this fraction of Q_max are equal (float noise of
                            # a rigid motion is ~1e-13; regular meshes have exact ties)
 
@@ -53,6 +56,9 @@ class PartQuality:
     key_min_part: int = 0        # tie key of v_min_part
     beta_exceeded: int = 0       # > beta grasps kept: the part's top values tie (0: no)
     cols: tuple = (0, 1, 2)      # band coordinate of each column of ``points``
+    frame: np.ndarray = field(default=None, repr=False)  # (n, 3) ``points`` in their principal
+                                 # axes, rows ``frame_order`` (subsets.principal_frame)
+    frame_order: np.ndarray = field(default=None, repr=False)
 
 
 def _params(cfg):
@@ -67,12 +73,28 @@ def clamps(cfg):
 
 
 # The passes per n: n = 3 runs the tuned triple loops of :mod:`pipeline.search.triples`, n >= 4
-# the branch and bound of :mod:`pipeline.search.subsets` (same arguments after ``n``).
-def _max_pass(points, cfg, seed):
+# the branch and bound of :mod:`pipeline.search.subsets` (same arguments after ``n``); for
+# the trace measure the n >= 4 maximum and top pass walk a flat part's principal frame.
+def _turned(w, cfg):
+    return (w.frame is not None and clamps(cfg) >= 4
+            and config.MEASURES[cfg["quality"]["measure"]] == config.MEASURES["trace"])
+
+
+def _max_pass(w, cfg, seed):
     spacing, height, measure = _params(cfg)
     if clamps(cfg) == 3:
-        return triples.max_pass(points, spacing, height, measure, seed)
-    return subsets.max_pass(points, clamps(cfg), spacing, height, measure, seed)
+        return triples.max_pass(w.points, spacing, height, measure, seed)
+    if _turned(w, cfg):
+        return subsets.frame_max(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure, seed)
+    return subsets.max_pass(w.points, clamps(cfg), spacing, height, measure, seed)
+
+
+def _top_pass(w, cfg, k, v_hi, cut, progress):
+    spacing, height, measure = _params(cfg)
+    if _turned(w, cfg):
+        return subsets.frame_top(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure, k, v_hi,
+                                 cut=cut, progress=progress)
+    return subsets.top_pass(w.points, clamps(cfg), spacing, height, measure, k, v_hi, cut=cut, progress=progress)
 
 
 def _histogram_pass(points, cfg, v_lo, v_hi, progress):
@@ -174,7 +196,9 @@ def check_memory(qualities, cfg):
 
 
 def prepare(bands):
-    """Sort each band along its longest extent, made column 0 (tightens the kernels' bounds)."""
+    """Sort each band along its longest extent, made column 0 (tightens the kernels' bounds),
+    and, for a flat part, turn it into its principal frame
+    (:func:`pipeline.search.subsets.principal_frame`)."""
     qualities = []
     for name, b in bands.items():
         pts = np.column_stack([b["x"], b["y"], b["z"]]).astype(np.float64)
@@ -183,7 +207,11 @@ def prepare(bands):
         # the sorted axis becomes column 0 (both measures are symmetric in the axes),
         # where the kernels stop their loops at contacts too far apart for the window
         cols = [axis] + [c for c in range(3) if c != axis]
-        qualities.append(PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order, cols=tuple(cols)))
+        w = PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order, cols=tuple(cols))
+        frame, frame_order, thickness = subsets.principal_frame(w.points)
+        if thickness <= FLAT:
+            w.frame, w.frame_order = frame, frame_order
+        qualities.append(w)
     return qualities
 
 
@@ -194,7 +222,7 @@ def part_maximum(w, idx, cfg):
     n = clamps(cfg)
     w.sample, w.valid_fraction = sample_values(w.points, cfg, idx)
     seed = float(w.sample.max()) if len(w.sample) else -1.0
-    w.v_max = float(_max_pass(w.points, cfg, seed)) if len(w.points) >= n else -1.0
+    w.v_max = float(_max_pass(w, cfg, seed)) if len(w.points) >= n else -1.0
     if w.v_max <= 0:
         raise InputError(
             f"part {w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
@@ -277,8 +305,9 @@ def threshold(w, cfg, v_hi):
 
 def top_window(w, cfg, v_hi, progress=None):
     """n >= 4: part ``w``'s beta + 1 largest grasps up to ``v_hi`` in one pass
-    (:func:`pipeline.search.subsets.top_pass`), its threshold, and the exact histogram of
-    what it kept.
+    (:func:`pipeline.search.subsets.top_pass`; for the trace measure
+    :func:`pipeline.search.subsets.frame_top`, the same grasps), its threshold, and the
+    exact histogram of what it kept.
 
     A sample cannot place the quantile that holds beta grasps (beta / C(700, 6) = 1e-9 of
     them), so :func:`count_window`'s sampled start would count some 800 beta; this pass
@@ -289,7 +318,6 @@ def top_window(w, cfg, v_hi, progress=None):
     is counted and filled exactly instead (:func:`count_window`, :func:`fill`).
     """
     beta = cfg["quality"]["beta"]
-    spacing, height, measure = _params(cfg)
     nbins = cfg["quality"]["histogram_bins"]
     factor = 4.0
     while True:
@@ -297,8 +325,7 @@ def top_window(w, cfg, v_hi, progress=None):
         # top when it cannot place it); when fewer are found there it was too high:
         # start lower, at 0 in the end
         cut = _sampled_cut(w, cfg, v_hi, factor * (beta + 1)) if factor < 4.0 * 8 ** 3 else 0.0
-        values, grasps = subsets.top_pass(w.points, clamps(cfg), spacing, height, measure, beta + 1, v_hi,
-                                          cut=cut, progress=progress)
+        values, grasps = _top_pass(w, cfg, beta + 1, v_hi, cut, progress)
         if len(values) > beta or cut == 0.0:
             break
         factor *= 8.0

@@ -27,6 +27,15 @@ each block bounded by its own box (the next contact) and the suffix box (the res
 Points sorted along column 0 stop the walk at a contact further than ``sqrt(2 n v)``
 from the first along x (``var_x >= R^2 / (2 n)`` for a range ``R``).
 
+The trace measure does not change under a rotation, and a flat part is seldom aligned
+with its coordinate axes (a blank turned 35 degrees in its drawing): its axis-aligned
+boxes then hold much empty space and prune little. :func:`frame_top` and
+:func:`frame_max` walk the part in its principal axes (:func:`principal_frame`) instead,
+and give exactly what :func:`top_pass` and :func:`max_pass` give on the points' own
+frame: every value is recomputed there (:func:`subset_values`, the walk's own sums), and a
+range widened by :data:`FRAME_NOISE` and checked afterwards absorbs the rotation's float
+noise.
+
 A subset is *valid* when every pair of contacts is ``>= spacing`` apart and some triple
 of it is not near-collinear: its height onto its longest side is ``>= height_ratio``
 times that side (Theorem 2 needs three non-collinear contacts; the best-conditioned
@@ -38,6 +47,8 @@ from numba import njit, prange
 from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_of, suffix_boxes
 
 MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
+FRAME_NOISE = 1e-9   # relative: a subset's measure in the principal frame is within this of
+                     # its measure in the points' own frame (a rotation's float noise is ~1e-14)
 
 
 @njit(cache=True, inline="always")
@@ -500,3 +511,128 @@ def sample_pass(points, idx, spacing, height_ratio, measure):
         else:
             out[r] = -1.0
     return out
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def subset_values(points, idx, spacing, height_ratio, measure):
+    """Measure of each subset ``idx (s, nc)`` (point indices ascending), summed in the
+    order :func:`_walk` sums it, so it is the value the walk gives; -1.0 when it is not
+    valid.
+
+    ``P[l + 1] = P[l] + sum_{m < l} (x_{i_l} - x_{i_m})^2`` per axis, ``l = 1 .. nc - 1``.
+    """
+    nc = idx.shape[1]
+    out = np.empty(idx.shape[0])
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    z = np.ascontiguousarray(points[:, 2])
+    spacing2 = spacing * spacing
+    height2 = height_ratio * height_ratio
+    inv = 1.0 / (nc * nc)
+    for r in prange(idx.shape[0]):
+        d2 = np.zeros((nc, nc))
+        P = np.zeros((nc + 1, 3))
+        ok = True
+        for level in range(1, nc):
+            j = idx[r, level]
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
+            for m in range(level):
+                p = idx[r, m]
+                dx = x[j] - x[p]
+                dy = y[j] - y[p]
+                dz = z[j] - z[p]
+                s = dx * dx + dy * dy + dz * dz
+                if s < spacing2:
+                    ok = False
+                    break
+                d2[level, m] = s
+                ax += dx * dx
+                ay += dy * dy
+                az += dz * dz
+            if not ok:
+                break
+            P[level + 1, 0] = P[level, 0] + ax
+            P[level + 1, 1] = P[level, 1] + ay
+            P[level + 1, 2] = P[level, 2] + az
+        if ok and _non_collinear(d2, nc, height2):
+            out[r] = _measure(P[nc, 0], P[nc, 1], P[nc, 2], inv, measure)
+        else:
+            out[r] = -1.0
+    return out
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _kept_below(v_hi):
+    """The largest value :func:`_walk` keeps under ``v_hi`` is the one ``<=`` this (its
+    own arithmetic)."""
+    top = v_hi * (1.0 + SLACK)
+    return top / (1.0 + SLACK)
+
+
+def principal_frame(points):
+    """``points (n, 3)`` in their principal axes, centred and sorted along the first (the
+    longest); ``order (n,) int64``: frame row ``r`` is ``points[order[r]]``; and the
+    part's thickness, its third principal extent over its first (singular values; 0 for
+    a flat part)."""
+    centred = points - points.mean(axis=0)
+    _, spread, axes = np.linalg.svd(centred, full_matrices=False)
+    turned = centred @ axes.T
+    order = np.argsort(turned[:, 0], kind="stable")
+    thickness = float(spread[2] / spread[0]) if len(spread) == 3 and spread[0] > 0 else 0.0
+    return np.ascontiguousarray(turned[order]), order, thickness
+
+
+def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None):
+    """:func:`top_pass` on ``points`` (same arguments and answer), walked on ``frame``
+    (``points`` turned, rows ``order``: :func:`principal_frame`), for the trace measure.
+
+    The frame's walk runs with the range and the spacing and height limits widened by
+    :data:`FRAME_NOISE`, and keeps ``extra`` more than ``k``; each subset it returns is
+    then measured on ``points`` (:func:`subset_values`) and held to the exact limits. The
+    answer is complete when the walk found fewer than it keeps, or when the ``k``-th
+    exact value lies above the walk's smallest by more than the noise (no subset it
+    dropped can beat it); otherwise ``extra`` grows and the walk reruns.
+
+    Returns
+    -------
+    values : (m,) float64
+    subsets : (m, nc) int32
+        Point indices of ``points``, ascending.
+    """
+    if measure != 1:
+        raise ValueError(f"frame_top: measure {measure} is not the trace (1); only the trace is rotation invariant")
+    g = FRAME_NOISE
+    hi = _kept_below(v_hi)
+    extra = 64
+    while True:
+        want = k + extra
+        walked, rows = top_pass(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, want,
+                                v_hi * (1 + g), cut=cut - g * abs(cut), progress=progress)
+        subs = np.sort(order[rows], axis=1).astype(np.int32) if len(rows) else np.empty((0, nc), np.int32)
+        values = subset_values(points, subs, spacing, height_ratio, measure)
+        valid = values >= 0.0
+        noise = np.abs(values[valid] - walked[valid])
+        if np.any(noise > g / 4 * walked[valid]):
+            worst = int(np.argmax(noise / walked[valid]))
+            raise RuntimeError(f"frame_top: the principal frame moved a measure {values[valid][worst]:.17g} "
+                               f"to {walked[valid][worst]:.17g}, more than FRAME_NOISE / 4 = {g / 4:g} of it")
+        keep = valid & (values >= cut) & (values <= hi)
+        values, subs = values[keep], subs[keep]
+        if len(walked) < want:
+            break                                       # every subset in the range
+        if len(values) >= k and np.partition(values, len(values) - k)[len(values) - k] > walked.min() * (1 + g):
+            break                                       # none it dropped can reach the k-th
+        extra *= 8
+    if len(values) > k:
+        top = np.argpartition(values, len(values) - k)[len(values) - k:]
+        values, subs = values[top], subs[top]
+    return values, subs
+
+
+def frame_max(points, frame, order, nc, spacing, height_ratio, measure, seed):
+    """:func:`max_pass` on ``points`` (same answer), walked on ``frame``
+    (:func:`frame_top` with ``k = 1`` above ``seed``)."""
+    values, _ = frame_top(points, frame, order, nc, spacing, height_ratio, measure, 1, np.inf, cut=seed)
+    return max(float(seed), float(values.max())) if len(values) else float(seed)
