@@ -4,6 +4,7 @@
     .venv/bin/python bench/bench_clamps.py families               # step3, brackets3: n = 5, 6
     .venv/bin/python bench/bench_clamps.py curve --repeat 3       # quality seconds vs band size
     .venv/bin/python bench/bench_clamps.py window --tree /tmp/old # the window alone, this tree and another
+    .venv/bin/python bench/bench_clamps.py frames --family blanks4  # each part's passes, own frame vs turned
 
 ``doors4`` and ``families`` run the whole pipeline, each repeat in a fresh process, and
 print per-stage seconds, candidates per part and peak RSS; ``curve`` times the quality
@@ -13,7 +14,11 @@ seconds against band size; ``window`` times the quality stage alone (find_window
 process per run, ``--limit`` seconds at most) on every shared family for n = 4 to 6 and
 reports how many grasps each part's counted range held, for this tree and, with
 ``--tree``, another checkout (e.g. a ``git worktree`` of an earlier commit) in the same
-session. Results go to ``bench/out/clamps.json``.
+session; ``frames`` times, per part and in one process, the maximum and the top pass at
+the family's ``v_hi`` in the part's own frame (``max_pass``, ``top_pass``) and in its
+principal frame (``frame_max``, ``frame_top``, whether or not the part is flat), with the
+part's thickness, and checks the two give the same values. Results go to
+``bench/out/clamps.json``.
 """
 import argparse
 import glob
@@ -203,6 +208,61 @@ def window(limit, trees, names, clamps):
     return out
 
 
+def frames(names, clamps, repeat, limit):
+    """Per part: seconds of the maximum and the top pass in its own frame and turned
+    (medians of ``repeat``); a pass in the own frame that took more than ``limit``
+    seconds once is not repeated."""
+    from pipeline.core import config
+    from pipeline.mesh import boundary, parts
+    from pipeline.search import quality, subsets
+
+    out = {}
+    for fam in names:
+        for n in clamps:
+            cfg = config.load(None, [f"candidates.clamps={n}"])
+            spacing, height, measure = quality._params(cfg)
+            beta = cfg["quality"]["beta"]
+            with tempfile.TemporaryDirectory() as tmp:
+                loaded = [parts.load(f, cfg, Path(tmp)) for f in parts.discover(SHARED / WINDOW_FAMILIES[fam])]
+            bands = {p.name: boundary.band(p, cfg["boundary"]["layers"]) for p in loaded}
+            qs = quality.prepare(bands)
+            rng = np.random.default_rng(cfg["quality"]["seed"])
+            size = int(cfg["quality"]["sample_size"])
+            for w in qs:
+                w.sample, _ = quality.sample_values(w.points, cfg, quality.sample_subsets(w.points, cfg, size, rng))
+            turned = {w.name: subsets.principal_frame(w.points) for w in qs}
+            seeds = {w.name: float(w.sample.max()) for w in qs}
+            maxima = {w.name: subsets.frame_max(w.points, *turned[w.name][:2], n, spacing, height, measure,
+                                                seeds[w.name]) for w in qs}     # (compiles, warm)
+            v_hi = min(maxima.values()) * (1 + quality.TIE)
+            for w in qs:
+                frame, order, thickness = turned[w.name]
+                cut = quality._sampled_cut(w, cfg, v_hi, 4 * (beta + 1))
+                runs = {"max own": lambda: subsets.max_pass(w.points, n, spacing, height, measure, seeds[w.name]),
+                        "max turned": lambda: subsets.frame_max(w.points, frame, order, n, spacing, height, measure,
+                                                                seeds[w.name]),
+                        "top own": lambda: subsets.top_pass(w.points, n, spacing, height, measure, beta + 1, v_hi,
+                                                            cut=cut)[0],
+                        "top turned": lambda: subsets.frame_top(w.points, frame, order, n, spacing, height, measure,
+                                                                beta + 1, v_hi, cut=cut)[0]}
+                row, got = {"thickness": thickness, "flat": thickness <= quality.FLAT}, {}
+                for label, run in runs.items():
+                    times = []
+                    for _ in range(repeat):
+                        t = time.perf_counter()
+                        got[label] = run()
+                        times.append(time.perf_counter() - t)
+                        if times[-1] > limit:
+                            break
+                    row[label] = statistics.median(times)
+                row["same"] = bool(got["max own"] == got["max turned"]
+                                   and np.array_equal(np.sort(got["top own"]), np.sort(got["top turned"])))
+                print(f"frames: {fam} n={n} {w.name}: thickness {thickness:.3f}, "
+                      + ", ".join(f"{k} {row[k]:.2f} s" for k in runs) + f", same values {row['same']}", flush=True)
+                out[f"frames {fam} n={n} {w.name}"] = row
+    return out
+
+
 def main(argv=None):
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "_window_one":
         sys.path.insert(0, os.getcwd())     # the tree being timed (cwd), not this file's
@@ -211,7 +271,7 @@ def main(argv=None):
             return window_one_warm(folder, n)
         return window_one(folder, n)
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("doors4", "families", "curve", "window"))
+    ap.add_argument("what", choices=("doors4", "families", "curve", "window", "frames"))
     ap.add_argument("--tree", action="append", default=[], help="window: also time this checkout")
     ap.add_argument("--other-trees-only", action="store_true", help="window: time only the --tree checkouts")
     ap.add_argument("--repeat", type=int, default=1)
@@ -226,7 +286,9 @@ def main(argv=None):
                                                                 a.clamps or (3, 4, 5, 6)),
            "curve": lambda: curve(a.repeat, a.beta),
            "window": lambda: window(a.limit, ([] if a.other_trees_only else [ROOT]) + [Path(t).resolve() for t in a.tree],
-                                    a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6))}[a.what]()
+                                    a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6)),
+           "frames": lambda: frames(a.family or ("blanks4", "doors4", "step3", "brackets3"), a.clamps or (4,),
+                                    a.repeat, a.limit)}[a.what]()
     path = ROOT / "bench/out/clamps.json"
     path.parent.mkdir(exist_ok=True)
     old = json.loads(path.read_text()) if path.exists() else {}

@@ -202,6 +202,16 @@ def test_only_flat_parts_walk_their_principal_frame():
     assert subsets.principal_frame(bent)[2] > quality.FLAT
 
 
+@pytest.mark.parametrize("pts", [np.zeros((0, 3)), np.array([[1.0, 2, 3], [4, 5, 6]]), np.full((5, 3), 7.0)],
+                         ids=["empty", "two points", "one place"])
+def test_principal_frame_keeps_points_that_have_no_axes(pts):
+    """Fewer than three points, or all at one place, have no principal axes: they stay
+    as they are, in their order, and are not called flat."""
+    frame, order, thickness = subsets.principal_frame(pts)
+    assert np.array_equal(frame, pts) and np.array_equal(order, np.arange(len(pts)))
+    assert thickness == 1.0 > quality.FLAT
+
+
 def test_principal_frame_refuses_the_paper_measure():
     pts = _turned_lattice()
     frame, order, _ = subsets.principal_frame(pts)

@@ -575,13 +575,17 @@ def principal_frame(points):
     """``points (n, 3)`` in their principal axes, centred and sorted along the first (the
     longest); ``order (n,) int64``: frame row ``r`` is ``points[order[r]]``; and the
     part's thickness, its third principal extent over its first (singular values; 0 for
-    a flat part)."""
+    a flat part; 1.0 for fewer than three points or all at one place, which stay as
+    they are)."""
+    if len(points) < 3:
+        return np.ascontiguousarray(points, dtype=np.float64), np.arange(len(points)), 1.0
     centred = points - points.mean(axis=0)
     _, spread, axes = np.linalg.svd(centred, full_matrices=False)
+    if spread[0] <= 0:
+        return np.ascontiguousarray(points, dtype=np.float64), np.arange(len(points)), 1.0
     turned = centred @ axes.T
     order = np.argsort(turned[:, 0], kind="stable")
-    thickness = float(spread[2] / spread[0]) if len(spread) == 3 and spread[0] > 0 else 0.0
-    return np.ascontiguousarray(turned[order]), order, thickness
+    return np.ascontiguousarray(turned[order]), order, float(spread[2] / spread[0])
 
 
 def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None):
