@@ -114,32 +114,49 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta):
         assert len(kept(one)) == 15
 
 
-def test_kernel_passes_agree_with_numpy_on_every_subset():
-    rng = np.random.default_rng(9)
-    pts = rng.normal(size=(24, 3)) * [100, 60, 10]
-    pts = np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+def _outline(rng, n):
+    """``n`` points near the outline of a 300 x 200 mm rectangle (2 mm noise, z within
+    5 mm), sorted along x: a band, whose inside is far from every point."""
+    t = rng.uniform(0, 1000, n)
+    x = np.select([t < 300, t < 500, t < 800], [t, 300.0, 800 - t], 0.0)
+    y = np.select([t < 300, t < 500, t < 800], [0.0, t - 300, 200.0], 1000 - t)
+    pts = np.column_stack([x, y, rng.uniform(-5, 5, n)]) + rng.normal(scale=2.0, size=(n, 3)) * [1, 1, 0]
+    return np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+
+
+def _cloud(rng, n):
+    pts = rng.normal(size=(n, 3)) * [100, 60, 10]
+    return np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+
+
+@pytest.mark.parametrize("measure,shape", [(0, _cloud), (1, _cloud), (1, _outline)], ids=["paper", "trace", "band"])
+def test_kernel_passes_agree_with_numpy_on_every_subset(measure, shape):
+    pts = shape(np.random.default_rng(9), 24)
     for nc in (4, 5, 6):
-        v, idx = _all_values(pts, nc, 5.0, 0.05, "paper")
-        assert subsets.max_pass(pts, nc, 5.0, 0.05, 0, -1.0) == pytest.approx(v.max(), rel=1e-12)
+        v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
+        assert subsets.max_pass(pts, nc, 5.0, 0.05, measure, -1.0) == pytest.approx(v.max(), rel=1e-12)
+        for q in (0.9, 0.3):
+            lo, hi = np.quantile(v, q), np.quantile(v, q + 0.05)
+            hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64)
+            assert hist.sum() == ((v >= lo) & (v <= hi)).sum(), (nc, q)
         lo, hi = np.quantile(v, 0.9), v.max() * (1 + 1e-9)
-        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, 0, lo, hi, 64)
+        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64)
         assert hist.sum() == ((v >= lo) & (v <= hi)).sum()
         cap = hist[:, 40:].sum(axis=1, dtype=np.int64)
-        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, 0, lo, hi, 64, 40,
+        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64, 40,
                                                 np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
         assert np.array_equal(counts, cap)
         assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
 
 
-@pytest.mark.parametrize("measure", [0, 1])
-def test_top_pass_is_the_kth_largest_of_every_subset(measure):
-    rng = np.random.default_rng(11)
-    pts = rng.normal(size=(22, 3)) * [100, 60, 10]
-    pts = np.ascontiguousarray(pts[np.argsort(pts[:, 0])])
+@pytest.mark.parametrize("measure,shape,rank", [(0, _cloud, 40), (1, _cloud, 40), (1, _outline, 40),
+                                                (1, _outline, 3000)], ids=["paper", "trace", "band", "band deep"])
+def test_top_pass_is_the_kth_largest_of_every_subset(measure, shape, rank):
+    pts = shape(np.random.default_rng(11), 22)
     for nc in (4, 5, 6):
         v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
         s = np.sort(v)[::-1]
-        v_hi = (s[40] + s[41]) / 2          # below the part's maximum, as a family's v_hi is
+        v_hi = (s[rank] + s[rank + 1]) / 2  # below the part's maximum, as a family's v_hi is
         below = s[s <= v_hi]
         for k in (1, 9, 700, len(below), len(below) + 3):
             # chunks of one row pair: the cut is carried across many merges
