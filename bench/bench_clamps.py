@@ -5,6 +5,7 @@
     .venv/bin/python bench/bench_clamps.py curve --repeat 3       # quality seconds vs band size
     .venv/bin/python bench/bench_clamps.py window --tree /tmp/old # the window alone, this tree and another
     .venv/bin/python bench/bench_clamps.py frames --family blanks4  # each part's passes, own frame vs turned
+    .venv/bin/python bench/bench_clamps.py planted --repeat 3     # the planted 5-clamp family, whole run
 
 ``doors4`` and ``families`` run the whole pipeline, each repeat in a fresh process, and
 print per-stage seconds, candidates per part and peak RSS; ``curve`` times the quality
@@ -17,7 +18,9 @@ reports how many grasps each part's counted range held, for this tree and, with
 session; ``frames`` times, per part and in one process, the maximum and the top pass at
 the family's ``v_hi`` in the part's own frame (``max_pass``, ``top_pass``) and in its
 principal frame (``frame_max``, ``frame_top``, whether or not the part is flat), with the
-part's thickness, and checks the two give the same values. Results go to
+part's thickness, and checks the two give the same values; ``planted`` runs the planted
+5-clamp family (three flat house-shaped plates sharing five corner squares) with 5 clamps
+and prints which corner square each contact of the design sits in. Results go to
 ``bench/out/clamps.json``.
 """
 import argparse
@@ -102,6 +105,34 @@ def families(repeat, limit, names=("step3", "brackets3"), clamps=(3, 4, 5, 6)):
                     continue
                 out[f"{fam} default n={n}"] = m = _median_runs(runs)
                 _print_run(label, m)
+    return out
+
+
+def planted(repeat, limit, pitch):
+    """The planted 5-clamp family (:func:`pipeline.mesh.examples.write_house_family`,
+    three flat plates sharing five corner squares), default config, 5 clamps: the whole
+    run, and which corner squares the design's contacts sit in on each part."""
+    from pipeline.mesh import examples
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        examples.write_house_family(Path(tmp) / "parts", pitch=pitch)
+        runs = [_pipeline(Path(tmp) / "parts", ROOT / "configs/default.toml", ["candidates.clamps=5"],
+                          Path(tmp) / f"r{i}", limit) for i in range(repeat)]
+        label = f"house family (pitch {pitch:g} mm), configs/default.toml, candidates.clamps=5"
+        if any("timed_out" in r for r in runs):
+            print(f"{label}: stopped after {limit} s in stage {runs[0]['timed_out']}", flush=True)
+            return {"house default n=5": runs[0]}
+        out["house default n=5"] = m = _median_runs(runs)
+        _print_run(label, m)
+        doc = json.loads((Path(tmp) / "r0" / "design.json").read_text())
+        for g in doc["grasps"]:
+            for part, pl in sorted(g["placements"].items()):
+                corners = [next((c for c, (cx, cy) in enumerate(examples.HOUSE_CORNERS)
+                                 if abs(p[0] - cx) < examples.CORNER and abs(p[1] - cy) < examples.CORNER), None)
+                           for p in pl["points"]]
+                print(f"    {part}: contacts in corner squares {corners} (None: outside every one)")
+                m.setdefault("corners", {})[part] = corners
     return out
 
 
@@ -271,10 +302,11 @@ def main(argv=None):
             return window_one_warm(folder, n)
         return window_one(folder, n)
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("doors4", "families", "curve", "window", "frames"))
+    ap.add_argument("what", choices=("doors4", "families", "curve", "window", "frames", "planted"))
     ap.add_argument("--tree", action="append", default=[], help="window: also time this checkout")
     ap.add_argument("--other-trees-only", action="store_true", help="window: time only the --tree checkouts")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--pitch", type=float, default=10.0, help="planted: the plates' grid pitch (mm)")
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
     ap.add_argument("--limit", type=float, default=900, help="families: seconds a run may take")
     ap.add_argument("--family", action="append", help="families: only these (default step3, brackets3)")
@@ -287,6 +319,7 @@ def main(argv=None):
            "curve": lambda: curve(a.repeat, a.beta),
            "window": lambda: window(a.limit, ([] if a.other_trees_only else [ROOT]) + [Path(t).resolve() for t in a.tree],
                                     a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6)),
+           "planted": lambda: planted(a.repeat, a.limit, a.pitch),
            "frames": lambda: frames(a.family or ("blanks4", "doors4", "step3", "brackets3"), a.clamps or (4,),
                                     a.repeat, a.limit)}[a.what]()
     path = ROOT / "bench/out/clamps.json"

@@ -1,8 +1,8 @@
 """n clamps (candidates.clamps = 4..6): the window against numpy over every n-subset,
-the features' invariance, the join against an all-relabellings brute force, and a
-planted 4-corner family through the whole pipeline."""
+the features' invariance, the join against an all-relabellings brute force, and the
+planted 4-corner and 5-corner families through the whole pipeline."""
 import math
-from itertools import combinations
+from itertools import combinations, product
 
 import numpy as np
 import pytest
@@ -205,6 +205,25 @@ def test_principal_frame_passes_give_the_points_own_answer(nc):
             assert {tuple(r) for r in got.tolist()} <= {tuple(r) for r in near[near_v <= v_hi * (1 + 1e-12)].tolist()}
 
 
+def test_frame_top_counts_the_thin_range_where_the_kth_value_is_tied(monkeypatch):
+    """Where the k-th value is tied (a lattice), the walk's smallest value is within the
+    noise of it and frame_top counts and fills that thin range once instead of walking
+    again: the answer is still top_pass's, values and the subsets above the k-th."""
+    pts = _turned_lattice()
+    frame, order, _ = subsets.principal_frame(pts)
+    ranges = []
+    count = subsets.histogram_pass
+    monkeypatch.setattr(subsets, "histogram_pass", lambda *a, **k: ranges.append(a[5:7]) or count(*a, **k))
+    v = np.unique(_all_values(pts, 4, 40.0, 0.05, "trace")[0])[::-1]
+    for v_hi, k in product((np.inf, float(v[3]), float(v[10] + v[11]) / 2), (20, 50, 400, 3000)):
+        want_v, want = subsets.top_pass(pts, 4, 40.0, 0.05, 1, k, v_hi)
+        got_v, got = subsets.frame_top(pts, frame, order, 4, 40.0, 0.05, 1, k, v_hi)
+        assert np.array_equal(np.sort(got_v), np.sort(want_v)), (v_hi, k)
+        kth = want_v.min()
+        assert {tuple(r) for r in got[got_v > kth].tolist()} == {tuple(r) for r in want[want_v > kth].tolist()}
+    assert ranges and all(hi - lo < 1e-8 * hi for lo, hi in ranges), ranges
+
+
 def test_only_flat_parts_walk_their_principal_frame():
     """A flat turned lattice gets a principal frame; the same lattice bent on a cylinder
     (thickness 0.14; doors4's curved panels, 0.054-0.069, walked several times slower
@@ -395,6 +414,43 @@ def test_the_planted_4_clamp_grasp_is_found_and_verified(corner_runs, label):
             pts = pts @ t[:3, :3].T + t[:3, 3]
         assert sorted(_corner_of(p) for p in pts) == [(0, 0), (0, 1), (1, 0), (1, 1)], name
         assert len(pl["distance_error"]) == 6 and max(abs(e) for e in pl["distance_error"]) <= 0.05
+
+
+@pytest.fixture(scope="module")
+def house_run(tmp_path_factory):
+    """The planted 5-clamp family (three flat house-shaped plates sharing five corner
+    squares, 20 mm grid) run with 5 clamps, default config at beta 20,000."""
+    import json
+
+    from pipeline import run
+    from pipeline.mesh import examples
+
+    folder = tmp_path_factory.mktemp("house")
+    examples.write_house_family(folder / "parts", pitch=20.0)
+    cfg = config.load(None, ["candidates.clamps=5", "quality.beta=20000", "report.figures=false"])
+    result = run.run(folder / "parts", folder / "run", cfg, log=lambda m: None)
+    return result, json.loads((folder / "run" / "design.json").read_text())
+
+
+def test_the_planted_5_clamp_grasp_is_found_and_verified(house_run):
+    """One gripper for the three plates, its five clamps in the shared corner squares
+    (the same squares on every plate) and every contact distance matched."""
+    from pipeline.mesh import examples
+
+    result, doc = house_run
+    assert doc["common"] and len(doc["grasps"]) == 1
+    g = doc["grasps"][0]
+    assert sorted(g["parts"]) == ["house_hole", "house_slots", "house_window"]
+    assert len(g["contacts"]) == 5 and result["verified_placements"] == 3
+    squares = {}
+    for name, pl in g["placements"].items():
+        where = [next((c for c, (cx, cy) in enumerate(examples.HOUSE_CORNERS)
+                       if abs(p[0] - cx) < examples.CORNER and abs(p[1] - cy) < examples.CORNER), None)
+                 for p in pl["points"]]
+        assert None not in where, (name, pl["points"])
+        squares[name] = sorted(where)
+        assert len(pl["distance_error"]) == 10 and max(abs(e) for e in pl["distance_error"]) <= 0.05
+    assert len({tuple(v) for v in squares.values()}) == 1 and len(set(squares["house_hole"])) >= 4, squares
 
 
 def test_four_clamp_design_table_has_a_row_per_clamp(corner_runs):

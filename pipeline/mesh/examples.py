@@ -34,6 +34,11 @@ def bend(x, y):
     return 4e-4 * (x - WIDTH / 2) ** 2 + 1e-4 * (y - HEIGHT / 2) ** 2
 
 
+def flat(x, y):
+    """A flat sheet: ``z = 0``."""
+    return np.zeros_like(x)
+
+
 def cell_faces(i, j, stride):
     """The two triangles of each grid cell ``(i, j)`` of a vertex grid numbered
     ``a * stride + b`` (``stride`` vertices per column).
@@ -117,7 +122,7 @@ def flange_part(name, pitch=PITCH):
     """
     import trimesh
 
-    v, f = sheet(FLANGE_SHAPES[name], 600.0, 500.0, pitch, lambda x, y: np.zeros_like(x))
+    v, f = sheet(FLANGE_SHAPES[name], 600.0, 500.0, pitch, flat)
     mesh = trimesh.Trimesh(v, f, process=False)
     if name == "small_flange":
         # the flange: the strip x = SMALL_W, FLANGE_FROM <= y <= SMALL_H folded down to z = -depth
@@ -192,5 +197,62 @@ def write_corner_family(folder, rotate=None):
             mesh.apply_transform(rotate[name])
         path = folder / f"{name}.stl"
         mesh.export(path)
+        paths.append(path)
+    return paths
+
+
+# --- the 5-clamp test family (candidates.clamps = 5) ------------------------------------
+# Three flat plates of one house-shaped outline (a 500 x 240 mm rectangle under a gable
+# to y = 400: five corners) share the five corner squares (the planted 5-clamp grasp: one
+# clamp per corner, or two in one corner square, which the measure prefers); they differ
+# in between: a hole, a window, and slots cut into three edges.
+HOUSE_W, HOUSE_H, HOUSE_EAVE = 500.0, 400.0, 240.0
+HOUSE_CORNERS = ((0.0, 0.0), (HOUSE_W, 0.0), (HOUSE_W, HOUSE_EAVE), (HOUSE_W / 2, HOUSE_H), (0.0, HOUSE_EAVE))
+
+
+def _house(x, y):
+    return y < HOUSE_EAVE + (HOUSE_H - HOUSE_EAVE) * (1 - np.abs(x - HOUSE_W / 2) / (HOUSE_W / 2))
+
+
+CORNER5_SHAPES = {
+    "house_hole": lambda x, y: (x - 250) ** 2 + (y - 180) ** 2 > 80 ** 2,
+    "house_window": lambda x, y: ~((x > 130) & (x < 370) & (y > 90) & (y < 230)),
+    "house_slots": lambda x, y: ~((np.abs(x - 250) < 40) & (y < 70))
+                                & ~((np.abs(y - 120) < 30) & ((x < 90) | (x > HOUSE_W - 90))),
+}
+
+
+def _house_corners(x, y):
+    near = np.zeros(np.shape(x), dtype=bool)
+    for cx, cy in HOUSE_CORNERS:
+        near |= (np.abs(x - cx) < CORNER) & (np.abs(y - cy) < CORNER)
+    return near
+
+
+def house_plate(name, pitch=PITCH):
+    """Mesh of one flat part of :data:`CORNER5_SHAPES` (inside the house outline: its own
+    cut-outs, plus the five corner squares).
+
+    Returns
+    -------
+    vertices : (v, 3) float64
+    faces : (f, 3) int64
+    """
+    inside = CORNER5_SHAPES[name]
+    return sheet(lambda x, y: _house(x, y) & (inside(x, y) | _house_corners(x, y)), HOUSE_W, HOUSE_H, pitch,
+                 flat)
+
+
+def write_house_family(folder, pitch=PITCH):
+    """Write the 5-clamp test family as STL files; return their paths."""
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in CORNER5_SHAPES:
+        v, f = house_plate(name, pitch)
+        path = folder / f"{name}.stl"
+        trimesh.Trimesh(v, f, process=False).export(path)
         paths.append(path)
     return paths

@@ -47,6 +47,10 @@ from numba import njit, prange
 from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_of, suffix_boxes
 
 MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
+FRAME_EXTRA = 1 / 64  # frame_top keeps this fraction more than asked (64 at least): the float
+                      # noise at the k-th shows, and grasps at an exact limit in the points' own
+                      # frame (a spacing of 50 mm between two centroids: 49.99999999999999)
+                      # that the frame's walk let in do not leave it short
 FRAME_NOISE = 1e-9   # relative: a subset's measure in the principal frame is within this of
                      # its measure in the points' own frame (a rotation's float noise is ~1e-14)
 
@@ -593,11 +597,15 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
     (``points`` turned, rows ``order``: :func:`principal_frame`), for the trace measure.
 
     The frame's walk runs with the range and the spacing and height limits widened by
-    :data:`FRAME_NOISE`, and keeps ``extra`` more than ``k``; each subset it returns is
-    then measured on ``points`` (:func:`subset_values`) and held to the exact limits. The
-    answer is complete when the walk found fewer than it keeps, or when the ``k``-th
-    exact value lies above the walk's smallest by more than the noise (no subset it
-    dropped can beat it); otherwise ``extra`` grows and the walk reruns.
+    :data:`FRAME_NOISE`, and keeps a fraction :data:`FRAME_EXTRA` more than ``k``; each subset it
+    returns is then measured on ``points`` (:func:`subset_values`) and held to the exact
+    limits. The answer is complete when the walk found fewer than it keeps, or when the
+    ``k``-th exact value ``v_k`` lies above the walk's smallest ``m`` by more than the
+    noise (no subset it dropped can beat it). Otherwise values are tied (or nearly) at
+    the boundary, as on a regular mesh: every subset the walk may have dropped has a
+    frame value in ``[v_k (1 - noise), m]``, so that thin range is counted and filled
+    (:func:`histogram_pass`, :func:`fill_pass`) and merged. Only when fewer than ``k``
+    of the kept subsets pass the exact limits does ``extra`` grow and the walk rerun.
 
     Returns
     -------
@@ -609,11 +617,11 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
         raise ValueError(f"frame_top: measure {measure} is not the trace (1); only the trace is rotation invariant")
     g = FRAME_NOISE
     hi = _kept_below(v_hi)
-    extra = 64
-    while True:
-        want = k + extra
-        walked, rows = top_pass(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, want,
-                                v_hi * (1 + g), cut=cut - g * abs(cut), progress=progress)
+    sp, hr = spacing * (1 - g), height_ratio * (1 - g)
+
+    def own(rows, walked):
+        """The subsets ``rows`` of ``frame`` as point indices, their exact values, and
+        those within the exact limits and ``[cut, hi]``."""
         subs = np.sort(order[rows], axis=1).astype(np.int32) if len(rows) else np.empty((0, nc), np.int32)
         values = subset_values(points, subs, spacing, height_ratio, measure)
         valid = values >= 0.0
@@ -623,11 +631,28 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
             raise RuntimeError(f"frame_top: the principal frame moved a measure {values[valid][worst]:.17g} "
                                f"to {walked[valid][worst]:.17g}, more than FRAME_NOISE / 4 = {g / 4:g} of it")
         keep = valid & (values >= cut) & (values <= hi)
-        values, subs = values[keep], subs[keep]
+        return values[keep], subs[keep]
+
+    extra = max(64, int(k * FRAME_EXTRA))
+    while True:
+        want = k + extra
+        walked, rows = top_pass(frame, nc, sp, hr, measure, want, v_hi * (1 + g), cut=cut - g * abs(cut),
+                                progress=progress)
+        values, subs = own(rows, walked)
         if len(walked) < want:
             break                                       # every subset in the range
-        if len(values) >= k and np.partition(values, len(values) - k)[len(values) - k] > walked.min() * (1 + g):
-            break                                       # none it dropped can reach the k-th
+        if len(values) >= k:
+            v_k, m = np.partition(values, len(values) - k)[len(values) - k], float(walked.min())
+            if v_k > m * (1 + g):
+                break                                   # none it dropped can reach the k-th
+            lo, top = v_k * (1 - 2 * g), m * (1 + g)    # the thin range the dropped ones may hold
+            hist = histogram_pass(frame, nc, sp, hr, measure, lo, top, 1)
+            offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
+            more, more_walked, _ = fill_pass(frame, nc, sp, hr, measure, lo, top, 1, 0, offsets)
+            v2, s2 = own(more, more_walked)
+            subs, first = np.unique(np.concatenate([subs, s2]), axis=0, return_index=True)
+            values = np.concatenate([values, v2])[first]
+            break
         extra *= 8
     if len(values) > k:
         top = np.argpartition(values, len(values) - k)[len(values) - k:]
