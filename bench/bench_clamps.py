@@ -108,18 +108,30 @@ def families(repeat, limit, names=("step3", "brackets3"), clamps=(3, 4, 5, 6)):
     return out
 
 
-def planted(repeat, limit, pitch):
+def planted(repeat, limit, pitch, turned=False):
     """The planted 5-clamp family (:func:`pipeline.mesh.examples.write_house_family`,
     three flat plates sharing five corner squares), default config, 5 clamps: the whole
-    run, and which corner squares the design's contacts sit in on each part."""
+    run, and which corner squares the design's contacts sit in on each part; ``turned``:
+    each plate moved by its own rigid motion (seeded)."""
+    import trimesh
+
     from pipeline.mesh import examples
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        examples.write_house_family(Path(tmp) / "parts", pitch=pitch)
+        paths = examples.write_house_family(Path(tmp) / "parts", pitch=pitch)
+        motions = {}
+        rng = np.random.default_rng(5)
+        for path in paths if turned else ():
+            mesh = trimesh.load(path)
+            motions[path.stem] = m = trimesh.transformations.rotation_matrix(rng.uniform(0.3, 1.2), [0.3, 0.2, 1.0])
+            m[:3, 3] = rng.uniform(-500, 500, 3)
+            mesh.apply_transform(m)
+            mesh.export(path)
         runs = [_pipeline(Path(tmp) / "parts", ROOT / "configs/default.toml", ["candidates.clamps=5"],
                           Path(tmp) / f"r{i}", limit) for i in range(repeat)]
-        label = f"house family (pitch {pitch:g} mm), configs/default.toml, candidates.clamps=5"
+        label = (f"house family (pitch {pitch:g} mm{', turned' if turned else ''}), configs/default.toml, "
+                 "candidates.clamps=5")
         if any("timed_out" in r for r in runs):
             print(f"{label}: stopped after {limit} s in stage {runs[0]['timed_out']}", flush=True)
             return {"house default n=5": runs[0]}
@@ -128,9 +140,13 @@ def planted(repeat, limit, pitch):
         doc = json.loads((Path(tmp) / "r0" / "design.json").read_text())
         for g in doc["grasps"]:
             for part, pl in sorted(g["placements"].items()):
+                pts = np.array(pl["points"])
+                if part in motions:                      # back to the plate's own frame
+                    back = np.linalg.inv(motions[part])
+                    pts = pts @ back[:3, :3].T + back[:3, 3]
                 corners = [next((c for c, (cx, cy) in enumerate(examples.HOUSE_CORNERS)
                                  if abs(p[0] - cx) < examples.CORNER and abs(p[1] - cy) < examples.CORNER), None)
-                           for p in pl["points"]]
+                           for p in pts]
                 print(f"    {part}: contacts in corner squares {corners} (None: outside every one)")
                 m.setdefault("corners", {})[part] = corners
     return out
@@ -307,6 +323,7 @@ def main(argv=None):
     ap.add_argument("--other-trees-only", action="store_true", help="window: time only the --tree checkouts")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--pitch", type=float, default=10.0, help="planted: the plates' grid pitch (mm)")
+    ap.add_argument("--turned", action="store_true", help="planted: each plate moved rigidly")
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
     ap.add_argument("--limit", type=float, default=900, help="families: seconds a run may take")
     ap.add_argument("--family", action="append", help="families: only these (default step3, brackets3)")
@@ -319,7 +336,7 @@ def main(argv=None):
            "curve": lambda: curve(a.repeat, a.beta),
            "window": lambda: window(a.limit, ([] if a.other_trees_only else [ROOT]) + [Path(t).resolve() for t in a.tree],
                                     a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6)),
-           "planted": lambda: planted(a.repeat, a.limit, a.pitch),
+           "planted": lambda: planted(a.repeat, a.limit, a.pitch, a.turned),
            "frames": lambda: frames(a.family or ("blanks4", "doors4", "step3", "brackets3"), a.clamps or (4,),
                                     a.repeat, a.limit)}[a.what]()
     path = ROOT / "bench/out/clamps.json"

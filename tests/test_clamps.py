@@ -80,21 +80,26 @@ def _threshold(top, beta):
     return thr
 
 
+@pytest.mark.parametrize("turned", [False, True], ids=["in its plane", "turned"])
 @pytest.mark.parametrize("beta", [2, 15, 16, 40])
-def test_top_window_with_exact_ties_equals_the_counted_window(beta):
+def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
     """A regular 12-gon and its centre, 4 clamps, trace: every value comes in tied classes
     (on top the 15 rectangles, centroid at the centre). The one-pass window and the
-    counted one (sampled start, histogram, fill) keep the same grasps, threshold and tied
-    top set, whether the tie is at the top (beta 2), just holds beta (15) or straddles the
-    boundary (16, 40)."""
+    counted one (sampled start, histogram, fill; in the part's own frame) keep the same
+    grasps, threshold and tied top set, whether the tie is at the top (beta 2), just holds
+    beta (15) or straddles the boundary (16, 40: the one-pass window then counts and fills
+    the range, a flat part in its principal frame), also with the 12-gon turned in space."""
     a = np.arange(12) * np.pi / 6
     pts = np.column_stack([100 * np.cos(a), 100 * np.sin(a), np.zeros(12)])
     pts = np.vstack([pts, [0.0, 0.0, 0.0]])
+    if turned:
+        pts = pts @ rotation(np.random.default_rng(2)).T + [300.0, -50.0, 20.0]
     band = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
     cfg = config.load(None, ["candidates.clamps=4", "quality.measure=trace", f"quality.beta={beta}",
                              "candidates.min_clamp_spacing=5",
                              "quality.sample_size=1000"])
     one, counted = quality.prepare({"p": band})[0], quality.prepare({"p": band})[0]
+    assert one.frame is not None
     for w in (one, counted):
         quality.part_maximum(w, quality.sample_subsets(w.points, cfg, 1000, np.random.default_rng(0)), cfg)
     v_hi = one.v_max * (1 + quality.TIE)
@@ -112,6 +117,17 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta):
     assert kept(one) == kept(counted)
     if beta <= 16:
         assert len(kept(one)) == 15
+    if beta < 16:
+        return
+    # where the range was counted, the same window walked in the part's own frame: the
+    # same range, histogram, grasps in the same order and values, to the bit
+    own = quality.prepare({"p": band})[0]
+    own.frame = own.frame_order = None
+    quality.part_maximum(own, quality.sample_subsets(own.points, cfg, 1000, np.random.default_rng(0)), cfg)
+    quality.top_window(own, cfg, v_hi)
+    assert (one.v_lo, one.bin_lo, one.v_min_part) == (own.v_lo, own.bin_lo, own.v_min_part)
+    assert np.array_equal(one.hist.sum(axis=0), own.hist.sum(axis=0))
+    assert np.array_equal(one.subsets, own.subsets) and np.array_equal(one.values, own.values)
 
 
 def _outline(rng, n):

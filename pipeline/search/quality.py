@@ -303,6 +303,23 @@ def threshold(w, cfg, v_hi):
         w.key_min_part = int(keys.min()) if len(keys) else 0
 
 
+def _frame_window(w, cfg, v_lo, v_hi, progress=None):
+    """:func:`count_window` from ``v_lo`` and :func:`fill` for a flat part, walked in its
+    principal frame (:func:`pipeline.search.subsets.frame_range`): the same grasps, their
+    histogram binned from the exact values."""
+    spacing, height, measure = _params(cfg)
+    beta, nbins = cfg["quality"]["beta"], cfg["quality"]["histogram_bins"]
+    values, grasps = subsets.frame_range(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure,
+                                         v_lo, v_hi, progress=progress)
+    bins = np.minimum(((values - v_lo) * (nbins / (v_hi - v_lo))).astype(np.int64), nbins - 1)
+    hist = np.bincount(bins, minlength=nbins)
+    over = np.flatnonzero(np.cumsum(hist[::-1])[::-1] > beta)
+    w.v_lo, w.hist, w.bin_lo = v_lo, hist.astype(np.uint32)[None, :], int(over[-1]) if len(over) else 0
+    keep = bins >= w.bin_lo
+    w.subsets, w.values = grasps[keep], values[keep]
+    threshold(w, cfg, v_hi)
+
+
 def top_window(w, cfg, v_hi, progress=None):
     """n >= 4: part ``w``'s beta + 1 largest grasps up to ``v_hi`` in one pass
     (:func:`pipeline.search.subsets.top_pass`; for the trace measure
@@ -315,7 +332,8 @@ def top_window(w, cfg, v_hi, progress=None):
     than beta + 1 is lowered and the pass rerun, so the guess cannot lose a grasp).
     Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the pass may have
     left out decide, so the range from that value down by two tie widths
-    is counted and filled exactly instead (:func:`count_window`, :func:`fill`).
+    is counted and filled exactly instead (:func:`count_window`, :func:`fill`; a flat
+    part in its principal frame, :func:`_frame_window`).
     """
     beta = cfg["quality"]["beta"]
     nbins = cfg["quality"]["histogram_bins"]
@@ -332,8 +350,12 @@ def top_window(w, cfg, v_hi, progress=None):
     if len(values) > beta:
         keys = np.sort(tie_key(values, v_hi / (1 + TIE)))
         if keys[1] == keys[0]:
-            count_window(w, cfg, v_hi, v_lo=max(0.0, float(values.min()) - 2 * TIE * v_hi))
-            fill(w, cfg, v_hi)
+            v_lo = max(0.0, float(values.min()) - 2 * TIE * v_hi)
+            if _turned(w, cfg):
+                _frame_window(w, cfg, v_lo, v_hi, progress)
+            else:
+                count_window(w, cfg, v_hi, v_lo=v_lo)
+                fill(w, cfg, v_hi)
             return
     # the fill pass's order (first contact, then the walk's: lexicographic), whatever
     # order the heaps and the merges left

@@ -30,9 +30,10 @@ from the first along x (``var_x >= R^2 / (2 n)`` for a range ``R``).
 The trace measure does not change under a rotation, and a flat part is seldom aligned
 with its coordinate axes (a blank turned 35 degrees in its drawing): its axis-aligned
 boxes then hold much empty space and prune little. :func:`frame_top` and
-:func:`frame_max` walk the part in its principal axes (:func:`principal_frame`) instead,
-and give exactly what :func:`top_pass` and :func:`max_pass` give on the points' own
-frame: every value is recomputed there (:func:`subset_values`, the walk's own sums), and a
+:func:`frame_max` (and :func:`frame_range`, a count and fill of a range) walk the part
+in its principal axes (:func:`principal_frame`) instead, and give exactly what
+:func:`top_pass` and :func:`max_pass` (:func:`histogram_pass` and :func:`fill_pass`) give
+on the points' own frame: every value is recomputed there (:func:`subset_values`, the walk's own sums), and a
 range widened by :data:`FRAME_NOISE` and checked afterwards absorbs the rotation's float
 noise.
 
@@ -592,6 +593,56 @@ def principal_frame(points):
     return np.ascontiguousarray(turned[order]), order, float(spread[2] / spread[0])
 
 
+def _trace_only(name, measure):
+    if measure != 1:
+        raise ValueError(f"{name}: measure {measure} is not the trace (1); only the trace is rotation invariant")
+
+
+def _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, lo, hi):
+    """The subsets ``rows`` of a principal frame (values ``walked`` there) as point indices
+    of ``points``, ascending, measured there (:func:`subset_values`): those within the
+    exact limits and ``[lo, hi]``, and their values. Raises when the frame moved a value
+    by more than a quarter of :data:`FRAME_NOISE`."""
+    g = FRAME_NOISE
+    subs = np.sort(order[rows], axis=1).astype(np.int32) if len(rows) else np.empty((0, nc), np.int32)
+    values = subset_values(points, subs, spacing, height_ratio, measure)
+    valid = values >= 0.0
+    noise = np.abs(values[valid] - walked[valid])
+    if np.any(noise > g / 4 * walked[valid]):
+        worst = int(np.argmax(noise / walked[valid]))
+        raise RuntimeError(f"the principal frame moved a measure {values[valid][worst]:.17g} "
+                           f"to {walked[valid][worst]:.17g}, more than FRAME_NOISE / 4 = {g / 4:g} of it")
+    keep = valid & (values >= lo) & (values <= hi)
+    return values[keep], subs[keep]
+
+
+def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None):
+    """Every valid ``nc``-subset of ``points`` with measure in ``[v_lo, v_hi]`` (those
+    :func:`histogram_pass` counts and :func:`fill_pass` writes there), walked on ``frame``
+    (:func:`principal_frame`) for the trace measure: counted and filled on the range and
+    limits widened by :data:`FRAME_NOISE`, then measured on ``points`` and held to the
+    exact ones.
+
+    Returns
+    -------
+    values : (m,) float64
+    subsets : (m, nc) int32
+        Point indices of ``points``, ascending; rows in lexicographic order (the order
+        :func:`fill_pass` writes them in on ``points``).
+    """
+    _trace_only("frame_range", measure)
+    g = FRAME_NOISE
+    sp, hr = spacing * (1 - g), height_ratio * (1 - g)
+    lo, top = v_lo * (1 - g), v_hi * (1 + g)
+    hist = histogram_pass(frame, nc, sp, hr, measure, lo, top, 1, progress=progress)
+    offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
+    rows, walked, _ = fill_pass(frame, nc, sp, hr, measure, lo, top, 1, 0, offsets)
+    values, subs = _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, v_lo,
+                               _kept_below(v_hi))
+    lex = np.lexsort(subs.T[::-1]) if len(subs) else np.arange(0)
+    return values[lex], subs[lex]
+
+
 def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None):
     """:func:`top_pass` on ``points`` (same arguments and answer), walked on ``frame``
     (``points`` turned, rows ``order``: :func:`principal_frame`), for the trace measure.
@@ -613,25 +664,13 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
     subsets : (m, nc) int32
         Point indices of ``points``, ascending.
     """
-    if measure != 1:
-        raise ValueError(f"frame_top: measure {measure} is not the trace (1); only the trace is rotation invariant")
+    _trace_only("frame_top", measure)
     g = FRAME_NOISE
     hi = _kept_below(v_hi)
     sp, hr = spacing * (1 - g), height_ratio * (1 - g)
 
     def own(rows, walked):
-        """The subsets ``rows`` of ``frame`` as point indices, their exact values, and
-        those within the exact limits and ``[cut, hi]``."""
-        subs = np.sort(order[rows], axis=1).astype(np.int32) if len(rows) else np.empty((0, nc), np.int32)
-        values = subset_values(points, subs, spacing, height_ratio, measure)
-        valid = values >= 0.0
-        noise = np.abs(values[valid] - walked[valid])
-        if np.any(noise > g / 4 * walked[valid]):
-            worst = int(np.argmax(noise / walked[valid]))
-            raise RuntimeError(f"frame_top: the principal frame moved a measure {values[valid][worst]:.17g} "
-                               f"to {walked[valid][worst]:.17g}, more than FRAME_NOISE / 4 = {g / 4:g} of it")
-        keep = valid & (values >= cut) & (values <= hi)
-        return values[keep], subs[keep]
+        return _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, cut, hi)
 
     extra = max(64, int(k * FRAME_EXTRA))
     while True:
