@@ -71,14 +71,6 @@ def _files(out, table):
     return files
 
 
-def _rows(out, table, cols):
-    files = _files(out, table)
-    con = duckdb.connect()
-    sel = ", ".join(f'"{c}"' for c in cols)
-    rows = con.execute(f"select {sel} from read_parquet($1, union_by_name = true)", [files]).fetchall()
-    return sorted((tuple("NaN" if isinstance(v, float) and v != v else v for v in r) for r in rows), key=repr)
-
-
 def _columns(out, table):
     files = _files(out, table)
     if not files:
@@ -95,8 +87,20 @@ def same_table(new, old, table):
         return None
     if a is None or b is None:
         return False
-    cols = [c for c in a if c in b]
-    return _rows(new, table, cols) == _rows(old, table, cols)
+    cols = ", ".join(f'"{c}"' for c in a if c in b)
+    con = duckdb.connect()
+    con.execute("set preserve_insertion_order = false")
+    con.execute("set memory_limit = '4GB'")          # (it spills beyond)
+    con.execute("set enable_progress_bar = false")
+    rows = f"select {cols} from read_parquet(?, union_by_name = true)"
+    files = [_files(new, table), _files(old, table)]
+    counts = con.execute(f"select (select count(*) from ({rows})), (select count(*) from ({rows}))", files).fetchone()
+    if counts[0] != counts[1]:
+        return False
+    # equal counts: the multisets are equal when one holds every row of the other (EXCEPT
+    # ALL: exact values, NaN equal to NaN and NULL to NULL), compared in DuckDB, which
+    # spills, not in Python (a 5-clamp family's features are tens of millions of values)
+    return con.execute(f"select count(*) from ({rows} except all {rows})", files).fetchone()[0] == 0
 
 
 def _design(out):

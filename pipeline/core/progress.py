@@ -64,7 +64,7 @@ class Every:
     """The plain log's progress: a line at most every ``seconds``, and at the end; the rate
     and ETA once the pass has run :attr:`INSTANT_S` (before, a rate would be noise)."""
 
-    INSTANT_S = 0.01
+    INSTANT_S = 0.001       # a millisecond: a 3-clamp count of the example plates takes 5-15 ms
 
     def __init__(self, seconds=2.0):
         self.seconds = seconds

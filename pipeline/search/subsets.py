@@ -367,6 +367,8 @@ def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progr
     per = int(max(1, min(32, chunk_bytes // (2 * k * (8 + 4 * nc)))))
     values = np.empty(0)
     rows = np.empty((0, nc), dtype=np.int32)
+    if progress is not None and n:
+        progress(0, n)                  # the pass starts: its rate is timed from here
     for t0 in range(0, pairs, per):
         t1 = min(pairs, t0 + per)
         heaps, subs, sizes = _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1)
@@ -421,6 +423,8 @@ def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins
     hist = np.zeros((n, nbins), dtype=np.uint32)
     pairs = (n + 1) // 2
     edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    if progress is not None and n:
+        progress(0, n)                  # the pass starts: its rate is timed from here
     for t0, t1 in zip(edges[:-1], edges[1:]):
         _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
         if progress is not None:

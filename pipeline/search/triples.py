@@ -153,6 +153,8 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, pr
     hist = np.zeros((n, nbins), dtype=np.uint32)
     pairs = (n + 1) // 2
     edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    if progress is not None and n:
+        progress(0, n)                  # the pass starts: its rate is timed from here
     for t0, t1 in zip(edges[:-1], edges[1:]):
         _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
         if progress is not None:
