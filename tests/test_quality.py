@@ -67,7 +67,7 @@ def test_histogram_in_chunks_reports_progress_and_counts_the_same():
     chunked = triples.histogram_pass(pts, 10.0, 0.05, 1, 1000.0, 20000.0, 64,
                                      progress=lambda d, n: calls.append((d, n)), chunks=7)
     assert np.array_equal(whole, chunked) and whole.sum() > 0
-    assert len(calls) == 7 and calls[-1] == (120, 120)
+    assert len(calls) == 8 and calls[0] == (0, 120) and calls[-1] == (120, 120)   # the start, then 7 chunks
     assert all(a[0] < b[0] for a, b in zip(calls, calls[1:]))
     p = quality.Progress(lines.append, "quality: part x: counting", every=0.0)
     for d, n in calls:
