@@ -264,9 +264,14 @@ def count_window(w, cfg, v_hi, progress=None, v_lo=None):
             break
         factor *= 8.0
     w.v_lo, w.hist = lo, hist
-    from_top = np.cumsum(hist.sum(axis=0, dtype=np.int64)[::-1])[::-1]
-    over = np.flatnonzero(from_top > beta)
-    w.bin_lo = int(over[-1]) if len(over) else 0
+    w.bin_lo = _boundary_bin(hist.sum(axis=0, dtype=np.int64), beta)
+
+
+def _boundary_bin(counts, beta):
+    """The highest bin of ``counts (nbins,)`` from which up more than ``beta`` are counted
+    (0 when none is): the fill starts there."""
+    over = np.flatnonzero(np.cumsum(counts[::-1])[::-1] > beta)
+    return int(over[-1]) if len(over) else 0
 
 
 def fill(w, cfg, v_hi):
@@ -313,8 +318,7 @@ def _frame_window(w, cfg, v_lo, v_hi, progress=None):
                                          v_lo, v_hi, progress=progress)
     bins = np.minimum(((values - v_lo) * (nbins / (v_hi - v_lo))).astype(np.int64), nbins - 1)
     hist = np.bincount(bins, minlength=nbins)
-    over = np.flatnonzero(np.cumsum(hist[::-1])[::-1] > beta)
-    w.v_lo, w.hist, w.bin_lo = v_lo, hist.astype(np.uint32)[None, :], int(over[-1]) if len(over) else 0
+    w.v_lo, w.hist, w.bin_lo = v_lo, hist.astype(np.uint32)[None, :], _boundary_bin(hist, beta)
     keep = bins >= w.bin_lo
     w.subsets, w.values = grasps[keep], values[keep]
     threshold(w, cfg, v_hi)

@@ -620,6 +620,16 @@ def _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure,
     return values[keep], subs[keep]
 
 
+def _frame_fill(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None):
+    """Every valid ``nc``-subset of ``frame`` in ``[v_lo, v_hi]`` under the limits given
+    (the caller's widened ones): counted (:func:`histogram_pass`, one bin), then written
+    (:func:`fill_pass`). Returns the subsets (rows of ``frame``) and their values there."""
+    hist = histogram_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, progress=progress)
+    offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
+    rows, walked, _ = fill_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, 0, offsets)
+    return rows, walked
+
+
 def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None):
     """Every valid ``nc``-subset of ``points`` with measure in ``[v_lo, v_hi]`` (those
     :func:`histogram_pass` counts and :func:`fill_pass` writes there), walked on ``frame``
@@ -636,11 +646,8 @@ def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, 
     """
     _trace_only("frame_range", measure)
     g = FRAME_NOISE
-    sp, hr = spacing * (1 - g), height_ratio * (1 - g)
-    lo, top = v_lo * (1 - g), v_hi * (1 + g)
-    hist = histogram_pass(frame, nc, sp, hr, measure, lo, top, 1, progress=progress)
-    offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
-    rows, walked, _ = fill_pass(frame, nc, sp, hr, measure, lo, top, 1, 0, offsets)
+    rows, walked = _frame_fill(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, v_lo * (1 - g),
+                               v_hi * (1 + g), progress)
     values, subs = _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, v_lo,
                                _kept_below(v_hi))
     lex = np.lexsort(subs.T[::-1]) if len(subs) else np.arange(0)
@@ -688,11 +695,8 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
             v_k, m = np.partition(values, len(values) - k)[len(values) - k], float(walked.min())
             if v_k > m * (1 + g):
                 break                                   # none it dropped can reach the k-th
-            lo, top = v_k * (1 - 2 * g), m * (1 + g)    # the thin range the dropped ones may hold
-            hist = histogram_pass(frame, nc, sp, hr, measure, lo, top, 1)
-            offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
-            more, more_walked, _ = fill_pass(frame, nc, sp, hr, measure, lo, top, 1, 0, offsets)
-            v2, s2 = own(more, more_walked)
+            # the thin range the dropped ones may hold
+            v2, s2 = own(*_frame_fill(frame, nc, sp, hr, measure, v_k * (1 - 2 * g), m * (1 + g)))
             subs, first = np.unique(np.concatenate([subs, s2]), axis=0, return_index=True)
             values = np.concatenate([values, v2])[first]
             break
