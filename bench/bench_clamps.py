@@ -56,7 +56,9 @@ def _pipeline(parts, config, sets, out, limit=None):
         return {"timed_out": next(s.name for s in STAGES if s.name not in done), "limit": limit}
     wall = time.perf_counter() - t
     r = json.loads((out / "run.json").read_text())
+    join = json.loads((out / "manifest.json").read_text())["stages"]["matches"]["join"]
     return {"rc": rc, "wall": wall, "seconds": r["seconds"], "candidates": r["candidates"],
+            "searched": r["matches_searched"], "grasps_searched": sum(s["grasps"] for s in join["searches"]),
             "boundary_triangles": r["boundary_triangles"], "peak_rss_gib": r["peak_rss_gib"],
             "grasps": r["grasps"], "common": r["common"], "verified": r["verified_placements"],
             "window": r["window"]}
@@ -69,7 +71,8 @@ def _median_runs(runs):
             "peak_rss_gib": statistics.median(r["peak_rss_gib"] for r in runs),
             "candidates": runs[0]["candidates"], "boundary_triangles": runs[0]["boundary_triangles"],
             "grasps": runs[0]["grasps"], "common": runs[0]["common"], "verified": runs[0]["verified"],
-            "window": runs[0]["window"], "rc": [r["rc"] for r in runs], "repeats": len(runs)}
+            "window": runs[0]["window"], "rc": [r["rc"] for r in runs], "repeats": len(runs),
+            "searched": runs[0]["searched"], "grasps_searched": runs[0]["grasps_searched"]}
 
 
 def _print_run(label, m):
@@ -77,6 +80,9 @@ def _print_run(label, m):
     print(f"{label}: wall {m['wall']:.1f} s (median of {m['repeats']}); {s}; peak RSS {m['peak_rss_gib']:.2f} GiB; "
           f"{m['grasps']} grasps, common {m['common']}, {m['verified']} placements verified; window "
           f"Q {m['window']['q_min']:.5g}-{m['window']['q_max']:.5g}", flush=True)
+    total = sum(m["candidates"].values())
+    print(f"    the join searched {m['grasps_searched']:,} of the window's {total:,} candidates "
+          f"({100 * m['grasps_searched'] / max(total, 1):.1f} %; matches_searched = {m['searched']})")
     for part, n in m["candidates"].items():
         print(f"    {part}: {m['boundary_triangles'][part]:,} band triangles, {n:,} candidates")
 

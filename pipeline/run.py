@@ -281,18 +281,28 @@ def _matches(ctx):
     ctx.before_writing()
     descent.clear(ctx.out)          # a killed descent's levels are not the window's candidates
     con = ctx.con()
-    ctx.join = matches.join(con, store.stage_files(ctx.out, "features"), ctx.cfg, log=ctx.log, cluster=ctx.cluster)
+    n = quality.clamps(ctx.cfg)
+    # the descent's cells and compatible pass are those of a triangle's sorted sides
+    descends = ctx.cfg["descent"]["enabled"] and n == 3
+    window_files = store.stage_files(ctx.out, "features")
+    ctx.join = matches.join(con, window_files, ctx.cfg, log=ctx.log, cluster=ctx.cluster,
+                            no_common=matches.no_common_search(ctx.cfg, descends))
     matches.drop_work_tables(con)
     ctx.descent = {"enabled": ctx.cfg["descent"]["enabled"], "ran": False}
-    n = quality.clamps(ctx.cfg)
     if n != 3:
-        # the descent's cells and compatible pass are those of a triangle's sorted sides
         ctx.descent["skipped"] = f"the descent searches 3-clamp grasps only (candidates.clamps = {n})"
-    elif ctx.cfg["descent"]["enabled"] and not matches.serves_all(con, "matches", len(ctx.names)):
+    elif descends and not matches.serves_all(con, "matches", len(ctx.names)):
         ctx.descent = descent.run(con, ctx.out, ctx.bands, ctx.window, ctx.cfg, ctx.names, log=ctx.log)
         message = descent.warning(ctx.descent, ctx.cfg)
         if message:
             ctx.warn(message)
+        if ctx.join.pop("rest", None) and ctx.descent["stopped"] != "common":
+            # none common below the window either: the cover needs every window grasp's matches
+            con.execute("alter table matches rename to kept_matches").fetchall()
+            ctx.join["searches"].append(matches.search_the_rest(con, window_files, ctx.cfg, ctx.log, ctx.cluster))
+            matches.drop_work_tables(con)
+            con.execute("alter table kept_matches rename to matches").fetchall()
+            ctx.join["searched"] = "all"
         sql.view_parquet(con, "candidates", store.stage_files(ctx.out, "candidates"))
         if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
             ctx.join["searched"] = "contenders"
@@ -311,7 +321,8 @@ def _matches_back(ctx, record):
 def _cover(ctx):
     ctx.before_writing()
     con = ctx.con()
-    store.write_table(cover.served(con, ctx.join["searched"], ctx.descent.get("leader")).arrow(),
+    store.write_table(cover.served(con, ctx.join["searched"], ctx.descent.get("leader"),
+                                   ctx.join.get("singletons", ())).arrow(),
                       ctx.out / "cover.parquet")
     ctx.chosen = cover.choose(con, ctx.names)
     ranking = rank.empty()

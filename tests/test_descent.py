@@ -168,6 +168,13 @@ def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
     result = json.loads((tmp_path / "r" / "run.json").read_text())
     assert result["descent"]["stopped"] == "floor" and result["descent"]["leader"] == "corner"
     assert result["descent"]["lowest_q"] >= 0.75 * result["window"]["q_max"]
+    # none common below the window either: the join searched the window's other grasps
+    # after the descent, so the cover chose from every window grasp and the leader's
+    d = result["descent"]
+    assert result["matches_searched"] == "all"
+    below = {p: sum(lvl["candidates"][p] for lvl in d["levels"]) for p in result["candidates"]}
+    every = sum(result["candidates"].values()) - sum(below.values()) + below[d["leader"]]
+    assert pq.read_table(tmp_path / "r" / "cover.parquet").num_rows == every
 
 
 def test_a_spent_time_budget_says_so(flange_family, tmp_path):

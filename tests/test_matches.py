@@ -64,14 +64,33 @@ def test_bounded_mode_finds_the_same_best_common_grasp(tmp_path, flat):
     assert len(got) < len(want) / 4
 
 
-def test_bounded_mode_without_a_common_grasp_searches_everything(tmp_path):
+def _cover_of(best, qs, grasps):
+    """The minimum cover (its size, its worst grasp's q) of the grasps ``grasps`` from per
+    (part, candidate, match_part) best matches ``(match_candidate, match_q)``."""
+    from pipeline.core import set_cover
+
+    sets = {g: ({g[0]}, qs[g]) for g in grasps}
+    for (p, c, mp), (_, q) in best.items():
+        if (p, c) in sets:
+            sets[(p, c)][0].add(mp)
+            sets[(p, c)] = (sets[(p, c)][0], min(sets[(p, c)][1], q))
+    return set_cover.incumbent([(frozenset(s), v) for s, v in sets.values()], sorted({g[0] for g in qs}))
+
+
+def test_bounded_mode_without_a_common_grasp_searches_what_the_cover_needs(tmp_path):
     rng = np.random.default_rng(2)
     fam = family(rng, n_parts=3, per_part=40)
     fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])      # seven times larger: no match anywhere
     got, want, _, stats, qs = join_and_brute_force(fam, rng, _cfg(), tmp_path, q_decimals=3)
     assert best_common(want, qs, list(fam)) is None
-    assert stats["searched"] == "all"
-    _assert_equal(got, want)
+    assert stats["searched"] == "cover"
+    # what it searched it searched exactly; the cover of those (the grasps in matches and
+    # each part's best grasp matching nowhere) is the cover of every grasp
+    assert all(want[k] == pytest.approx(v) for k, v in got.items())
+    chosen = {k[:2] for k in got} | {tuple(s) for s in stats["singletons"]}
+    assert _cover_of(got, qs, chosen) == _cover_of(want, qs, qs)
+    assert _cover_of(want, qs, qs)[0] == 2
+    assert len(chosen) < len(qs) / 2
 
 
 @pytest.mark.parametrize("mode", ["full", "bounded"])

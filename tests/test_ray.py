@@ -174,3 +174,43 @@ def test_without_ray_ray_is_not_imported():
             "pipeline.cli.parser().parse_args(['run', 'x']); print('ray' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.stdout.split()[-1:] == ["False"], proc.stderr
+
+
+SPLIT_COVER_SEARCH = """
+import json, pathlib, sys
+sys.path.insert(0, 'tests')
+import numpy as np
+from helpers import family, join_and_brute_force
+from pipeline.cluster import Cluster
+from pipeline.core import config, sql, store
+from pipeline.join import matches
+
+address, folder = sys.argv[1], pathlib.Path(sys.argv[2])
+rng = np.random.default_rng(2)
+fam = family(rng, n_parts=3, per_part=40)
+fam['p_far'] = (fam['p0'][0] * 7.0, fam['p0'][1])      # seven times larger: no match anywhere
+cfg = config.load(None, ['matches.distance_tolerance=0.05', 'matches.friction=0.7'])
+_, _, con, whole, _ = join_and_brute_force(fam, rng, cfg, folder, q_decimals=3)
+rows = lambda c: sorted(map(repr, c.execute('select * from matches').fetchall()))
+cluster = Cluster(address, quiet=True).for_run(lambda m: None, folder / 'work')
+split_con = sql.connect()
+sql.view_features(split_con, store.glob(folder / 'features'))
+split_con.execute('create view candidates as select * from features where view = 0').fetchall()   # as a run has
+split = matches.join(split_con, store.glob(folder / 'features'), cfg, log=lambda m: None, cluster=cluster)
+print(json.dumps({'same': rows(con) == rows(split_con), 'rows': len(rows(con)),
+                  'searched': [whole['searched'], split['searched']],
+                  'singletons': [whole['singletons'], split['singletons']], 'cover': [whole['cover']['grasps'],
+                  split['cover']['grasps'], whole['cover']['worst_q'], split['cover']['worst_q']]}))
+"""
+
+
+def test_the_cover_search_split_over_the_cluster_equals_the_whole_join(cluster, tmp_path):
+    """No grasp common to all parts: the split join's cover search (each range's bounds
+    gathered by the driver) searches the same grasps to the same matches as one process."""
+    proc = subprocess.run([sys.executable, "-c", SPLIT_COVER_SEARCH, cluster["address"], str(tmp_path)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["searched"] == ["cover", "cover"] and got["rows"] > 0
+    assert got["same"] and got["singletons"][0] == got["singletons"][1]
+    assert got["cover"][0] == got["cover"][1] == 2 and got["cover"][2] == got["cover"][3]

@@ -84,6 +84,7 @@ import numpy as np
 from ..core import progress, rule, sql, store
 from ..core.geometry import position_errors
 from ..search import features
+from . import cover_search
 
 
 def _list_matrix(arr, rows):
@@ -435,7 +436,7 @@ class Searches:
         sql.materialise(self.con, "match/17_matches")
 
 
-def join(con, feature_files, cfg, log=print, cluster=None):
+def join(con, feature_files, cfg, log=print, cluster=None, no_common=None):
     """Run the join; leave table ``matches`` in ``con`` and return its statistics.
 
     Parameters
@@ -447,34 +448,69 @@ def join(con, feature_files, cfg, log=print, cluster=None):
     cluster : pipeline.cluster.Cluster, optional
         Split the join over disjoint ranges of the references' first side bin, each a
         DuckDB on a Ray worker over the same Parquet files (the same matches).
+    no_common : str, optional
+        Bounded mode with no grasp common to all parts: what the join searches then
+        (:func:`bounded`; default :func:`no_common_search` without a descent).
 
     Returns
     -------
     dict
-        ``mode``, ``searched`` ("all" or "contenders": the grasps ``matches`` covers),
-        per-search statistics, seconds.
+        ``mode``, ``searched`` (the grasps ``matches`` covers: "all"; "contenders", those
+        that could beat the best common grasp; "cover", those the minimum cover could
+        need, with ``singletons``), per-search statistics, seconds.
     """
     p = params(cfg)
     mode = cfg["matches"]["mode"]
+    no_common = no_common or no_common_search(cfg, descent_follows=False)
     t0 = time.perf_counter()
-    sql.view_features(con, feature_files)
-    if cluster is None:
-        # one level: the candidate ids already run in descending q, and every grasp is a reference
-        con.execute("create or replace temp view member_features as "
-                    "select *, candidate as member_rank from features").fetchall()
-        _prepare(con, p, log, refs_are_members=True)
-        searches = Searches(con, p, log, _parts(con))
-    else:
-        searches = cluster.range_searches(con, feature_files, cfg, p, log)
+    searches = _searches(con, feature_files, cfg, p, log, cluster)
     stats = {"mode": mode, "searches": []}
     if mode == "full":
         con.execute("create or replace temp table todo as select part, candidate from refs").fetchall()
         stats["searches"].append(searches.search("every grasp"))
         stats["searched"] = "all"
     else:
-        stats.update(bounded(con, log, keep_common(cfg, searches.parts), searches))
+        stats.update(bounded(con, log, keep_common(cfg, searches.parts), searches, no_common))
     searches.matches()
     stats["seconds"] = time.perf_counter() - t0
+    return stats
+
+
+def _searches(con, feature_files, cfg, p, log, cluster):
+    """Steps 1-6 of the join of ``feature_files`` (view ``features``), in ``con`` or split
+    over ``cluster``; returns the :class:`Searches` (or its split counterpart)."""
+    sql.view_features(con, feature_files)
+    if cluster is not None:
+        return cluster.range_searches(con, feature_files, cfg, p, log)
+    # one level: the candidate ids already run in descending q, and every grasp is a reference
+    con.execute("create or replace temp view member_features as "
+                "select *, candidate as member_rank from features").fetchall()
+    _prepare(con, p, log, refs_are_members=True)
+    return Searches(con, p, log, _parts(con))
+
+
+def no_common_search(cfg, descent_follows):
+    """What the bounded join does when no grasp serves every part (``no_common`` of
+    :func:`bounded`): ``"later"`` when the descent follows; ``"cover"`` (only the grasps
+    the minimum cover could need) when the cover ranks by q; ``"all"`` when it ranks by
+    physics (each part set's top grasps by q must be known)."""
+    if descent_follows:
+        return "later"
+    return "cover" if cfg["cover"]["rank"] == "q" else "all"
+
+
+def search_the_rest(con, feature_files, cfg, log=print, cluster=None):
+    """After a descent that found no common grasp either (``no_common = "later"``): search
+    every grasp of the window's join (``feature_files``) that table ``kept_matches`` has
+    no row for, and append their best matches to it, so that it holds every window
+    grasp's, as ``"all"`` gives. Returns the search's statistics."""
+    searches = _searches(con, feature_files, cfg, params(cfg), log, cluster)
+    con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
+                "anti join kept_matches as k on k.part = r.part and k.candidate = r.candidate").fetchall()
+    stats = searches.search("the window's grasps the descent left")
+    searches.matches()
+    con.execute("insert into kept_matches select * from matches").fetchall()
+    con.execute("drop table matches").fetchall()
     return stats
 
 
@@ -508,7 +544,7 @@ WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "
                "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
                "still_open", "found", "searched", "common", "ranges", "ruled_out", "key_features",
                "cell_members", "contact_cells",
-               "key_nodes")
+               "key_nodes", "seeds", "seen_sets", "open_sets", "needed", "cover_todo", "singletons")
 
 
 def drop_work_tables(con):
@@ -525,10 +561,13 @@ def _parts(con):
     return con.execute("select count(distinct part) from members").fetchall()[0][0]
 
 
-def bounded(con, log, keep, searches):
+def bounded(con, log, keep, searches, no_common="all"):
     """Search grasps in descending upper bound of their worst-part q until no unsearched
-    grasp can beat the ``keep``-th best common grasp found; with none common, search every
-    grasp. ``searches`` (:class:`Searches`) runs the steps; tables ``worst``, ``todo``,
+    grasp can beat the ``keep``-th best common grasp found. With none common,
+    ``no_common`` says what follows: ``"all"``, search every grasp; ``"cover"``, only those
+    the minimum cover could need (:mod:`pipeline.join.cover_search`); ``"later"``, nothing
+    yet (the descent follows, and :func:`search_the_rest` once it finds none either).
+    ``searches`` (:class:`Searches`) runs the steps; tables ``worst``, ``todo``,
     ``searched``, ``found`` and ``refs`` are in ``con``."""
     t = time.perf_counter()
     parts = searches.parts
@@ -553,6 +592,12 @@ def bounded(con, log, keep, searches):
     common = _best_common(con, parts - 1)
     if common is not None:
         return {"searches": search_stats, "searched": "contenders", "best_worst_q": common}
+    if no_common == "cover":
+        log("matches: no grasp serves every part; the grasps the minimum cover could need are searched")
+        return cover_search.run(con, log, searches, search_stats)
+    if no_common == "later":
+        log("matches: no grasp serves every part; the descent follows")
+        return {"searches": search_stats, "searched": "contenders", "best_worst_q": None, "rest": "later"}
     log("matches: no grasp serves every part; every grasp is searched for the minimum cover")
     con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
                 "anti join searched as s on s.part = r.part and s.candidate = r.candidate").fetchall()

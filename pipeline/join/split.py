@@ -33,9 +33,11 @@ class JoinRange:
         self.p = matches.prepare_range(self.con, feature_files, cfg, ref_bins, self.log)
 
     def bounds(self, parts):
-        """Steps 7-8 of this range's references: their rows of table ``worst``."""
+        """Steps 7-8 of this range's references: their rows of tables ``worst`` and
+        ``bounds`` (the columns the cover search reads)."""
         matches.Searches(self.con, self.p, self.log, parts).bounds()
-        return self.con.table("worst").to_arrow_table()
+        return (self.con.table("worst").to_arrow_table(),
+                self.con.sql("select part, candidate, q, match_part, q_max from bounds").to_arrow_table())
 
     def search(self, todo, parts, what):
         """Search the grasps ``todo`` (part, candidate) of this range: their best matches
@@ -91,7 +93,8 @@ class RangeSearches:
 
     def bounds(self):
         tables = self.cluster.get([a.bounds.remote(self.parts) for a in self.actors], "matches: bounds")
-        self._table("worst", tables)
+        self._table("worst", [w for w, _ in tables])
+        self._table("bounds", [b for _, b in tables])
         return self.con.execute("select count(*) from worst").fetchall()[0][0]
 
     def _table(self, name, tables):
