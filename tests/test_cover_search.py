@@ -46,7 +46,7 @@ def _lazy(parts, grasps, batch=3):
         todo = [g for g in rest if any_set[g] in any_needed
                 or (g in top_set and top_set[g] in top_needed and grasps[g][1] > top_needed[top_set[g]])]
         if not todo:
-            return (k, t), len(searched)
+            return (k, t), len(searched), exact
         searched |= set(sorted(todo, key=lambda g: -grasps[g][1])[:batch])
 
 
@@ -55,16 +55,24 @@ def test_the_cover_search_finds_the_cover_of_every_grasp(seed):
     rng = np.random.default_rng(seed)
     parts, grasps = _instance(rng, n_parts=int(rng.integers(3, 7)), per_part=int(rng.integers(3, 12)))
     everything = set_cover.incumbent([(g[2], g[3]) for g in grasps], parts)
-    got, n = _lazy(parts, grasps)
+    got, n, seen = _lazy(parts, grasps)
     assert got == everything
     assert n <= len(grasps)
+    # each set of the cover it chooses is as good as any grasp makes it, and no grasp,
+    # searched or not, serves a superset of its parts better
+    best = {}
+    for s, v in seen:
+        best[s] = max(v, best.get(s, -math.inf))
+    chosen = set_cover.minimum_cover([{"parts": tuple(sorted(s)), "worst_q": v} for s, v in best.items()], parts)
+    for c in chosen:
+        assert not any(g[2] >= frozenset(c["parts"]) and g[3] > c["worst_q"] for g in grasps), c
 
 
 def test_the_cover_search_leaves_most_grasps_unsearched():
     """Many grasps, few of them reaching another part: most can be told apart from above."""
     rng = np.random.default_rng(1)
     parts, grasps = _instance(rng, n_parts=4, per_part=60)
-    got, n = _lazy(parts, grasps, batch=8)
+    got, n, _ = _lazy(parts, grasps, batch=8)
     assert got == set_cover.incumbent([(g[2], g[3]) for g in grasps], parts)
     assert n < 0.6 * len(grasps)
 

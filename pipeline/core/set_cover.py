@@ -175,6 +175,11 @@ def still_needed(exact, open_any, open_top, all_parts, k, t):
       the value of every seen set that holds D (such a set serves all it could serve
       and is worth at least as much, so it can stand in for it).
 
+    When nothing is needed, the best cover of ``exact`` has the fewest sets and the best
+    worst set of any cover, and no grasp, searched or not, serves a set of it (or more)
+    at a higher value: such a grasp would be worth more than ``t`` and pass the second
+    test with the cover's other sets.
+
     Parameters
     ----------
     exact : list of (frozenset, float)

@@ -30,7 +30,8 @@ def _sets(rows):
 
 def run(con, log, searches, search_stats):
     """Search the grasps of table ``refs`` the minimum cover could need (module docstring);
-    tables ``refs``, ``bounds``, ``searched``, ``found`` and ``members`` are in ``con``.
+    tables ``refs``, ``searched``, ``found`` and ``members`` are in ``con``, and ``bounds``
+    once ``searches.reach_bounds()`` has run.
 
     Returns
     -------
@@ -39,6 +40,7 @@ def run(con, log, searches, search_stats):
         ``singletons`` ([part, candidate] pairs), ``cover`` (its grasps and worst q).
     """
     t0 = time.perf_counter()
+    searches.reach_bounds()
     parts = [r[0] for r in con.execute("select distinct part from refs order by part").fetchall()]
     if sql.materialise(con, "match/cover_search/seeds"):
         con.execute("create or replace temp table todo as select * from seeds").fetchall()

@@ -64,8 +64,10 @@ Two modes (``matches.mode``):
   q and every ``q_max`` (step 6), and at least the core matches' q when the core's best
   member matches in every other part. Grasps are searched in descending upper bound
   until no unsearched grasp can beat the best common grasp found, so ``matches`` holds
-  the grasps the cover could choose; when no grasp is common to all parts, every grasp
-  is searched (as in ``full``) for the minimum cover.
+  the grasps the cover could choose. When no grasp is common to all parts, the cover
+  search (:mod:`pipeline.join.cover_search`) searches the grasps the minimum cover could
+  need; with the descent to follow, nothing more until the descent has found no common
+  grasp either (:func:`search_the_rest`: then every grasp, as in ``full``).
 * ``full``: every grasp is searched; ``matches`` holds every candidate's best match in
   every other part, for ad-hoc SQL.
 
@@ -426,6 +428,9 @@ class Searches:
         sql.materialise(self.con, "match/07_bounds",
                         {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
         return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
+
+    def reach_bounds(self):
+        """Table ``bounds`` (step 7) for the cover search: here already."""
 
     def search(self, what):
         """Search the grasps of table ``todo`` (see :func:`search`)."""

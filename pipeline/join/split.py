@@ -33,11 +33,13 @@ class JoinRange:
         self.p = matches.prepare_range(self.con, feature_files, cfg, ref_bins, self.log)
 
     def bounds(self, parts):
-        """Steps 7-8 of this range's references: their rows of tables ``worst`` and
-        ``bounds`` (the columns the cover search reads)."""
+        """Steps 7-8 of this range's references: their rows of table ``worst``."""
         matches.Searches(self.con, self.p, self.log, parts).bounds()
-        return (self.con.table("worst").to_arrow_table(),
-                self.con.sql("select part, candidate, q, match_part, q_max from bounds").to_arrow_table())
+        return self.con.table("worst").to_arrow_table()
+
+    def reach_bounds(self):
+        """This range's rows of table ``bounds`` (step 7), the columns the cover search reads."""
+        return self.con.sql("select part, candidate, q, match_part, q_max from bounds").to_arrow_table()
 
     def search(self, todo, parts, what):
         """Search the grasps ``todo`` (part, candidate) of this range: their best matches
@@ -64,7 +66,8 @@ class JoinRange:
 class RangeSearches:
     """The driver's side of the split join, with the methods of
     :class:`pipeline.join.matches.Searches`: tables ``range_refs`` (every reference, its q and
-    its range's bin), ``refs`` (a view of it), ``worst``, ``todo``, ``found``, ``members``
+    its range's bin), ``refs`` (a view of it), ``worst``, ``bounds`` (for the cover search),
+    ``todo``, ``found``, ``members``
     (the q of every member found) and ``searched`` are in the driver's ``con``, so the
     bounded mode's loop (:func:`pipeline.join.matches.bounded`) runs there unchanged."""
 
@@ -93,9 +96,12 @@ class RangeSearches:
 
     def bounds(self):
         tables = self.cluster.get([a.bounds.remote(self.parts) for a in self.actors], "matches: bounds")
-        self._table("worst", [w for w, _ in tables])
-        self._table("bounds", [b for _, b in tables])
+        self._table("worst", tables)
         return self.con.execute("select count(*) from worst").fetchall()[0][0]
+
+    def reach_bounds(self):
+        """Table ``bounds`` (step 7) of every range, for the cover search."""
+        self._table("bounds", self.cluster.get([a.reach_bounds.remote() for a in self.actors], "matches: bounds"))
 
     def _table(self, name, tables):
         import pyarrow as pa
