@@ -111,6 +111,10 @@ def families(repeat, limit, names=("step3", "brackets3"), clamps=(3, 4, 5, 6)):
                     continue
                 out[f"{fam} default n={n}"] = m = _median_runs(runs)
                 _print_run(label, m)
+                base = out.get(f"{fam} default n=3")
+                if n != 3 and base and "wall" in base:
+                    print(f"    {fam}: n = {n} against n = 3 (this session): {m['wall'] / base['wall']:.1f}x the wall time",
+                          flush=True)
     return out
 
 

@@ -371,6 +371,6 @@ def split_join(glob, cfg, ranges, folder, parts=3):
                           params={"lo": lo, "hi": hi}).to_arrow_table()
         searched.append(todo.num_rows)
         piece = split.JoinRange(glob, cfg, (lo, hi), str(folder / f"spill-{k}"), True)
-        found, _ = piece.search(todo, parts, "one range")
+        found = piece.search(todo, parts, "one range")[0]
         rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, folder / f"m{k}.parquet")).to_pylist()]
     return bins, rows, searched, driver

@@ -383,6 +383,23 @@ def test_bounded_mode_finds_the_brute_force_best_common_grasp_for_4_clamps(tmp_p
     assert best_common(got, qs, list(fam)) == best_common(want, qs, list(fam))
 
 
+def test_bounded_mode_without_a_common_grasp_finds_the_cover_for_4_clamps(tmp_path, search_path):
+    """A third part of shapes mostly its own: no grasp serves all three. The threshold
+    loop refutes each grasp in one part first, the cover search searches what the cover
+    needs, and the cover of what was searched is the cover of every grasp."""
+    from test_matches import _cover_of
+
+    rng = np.random.default_rng(41)
+    fam = family_n(rng, 4, n_parts=2, per_part=150)
+    fam["p2"] = family_n(np.random.default_rng(42), 4, n_parts=1, per_part=150)["p0"]
+    got, want, _, stats, qs, _ = join_and_brute_force_n(fam, rng, _cfg(4), tmp_path, q_decimals=2)
+    assert best_common(want, qs, list(fam)) is None and stats["searched"] == "cover"
+    assert all(want[k] == v for k, v in got.items())            # what it searched, exactly
+    assert sum(s.get("refuted", 0) for s in stats["searches"]) > 0
+    chosen = {k[:2] for k in got} | {tuple(s) for s in stats["singletons"]}
+    assert _cover_of(got, qs, chosen) == _cover_of(want, qs, qs)
+
+
 def _corner_of(p):
     """Which corner square of the example plates a point (plate frame) lies in, or None."""
     from pipeline.mesh import examples as ex

@@ -51,6 +51,12 @@ For n >= 4 clamps two more steps cut the work to the candidates near a match:
   needs in doubling rank windows, and closes a cell once its next member is worse than the
   best match found: the best match, exactly, with the work following the cells near it.
 
+In the threshold loop of bounded mode (below), which looks for grasps common to all
+parts, an n >= 4 grasp is first searched in one part, where it is likeliest to have no
+match (``sql/match/refute/``); only if it matches there is it searched in the others. A
+grasp with no match in some part cannot be common, so its other probes wait (the cover
+search may need them).
+
 ``sql/match/descent/`` holds the descent's inputs to these steps and ``sql/match/split/``
 the split join's ranges.
 
@@ -261,31 +267,64 @@ def _cell_rounds(con, p, log):
     return {"probes": asked, "list_members": reached, "rounds": rounds, "matched": matched}
 
 
-def search(con, p, log, what):
+def _probe(con, p, log):
+    """Find the best match of every probe of view ``asked`` (the contact cells for many
+    probes of n >= 4 clamps, the group lists otherwise); rows go to ``found``. Returns the
+    levels' statistics."""
+    if p["clamps"] >= 4 and _count(con, "asked") >= CELL_PROBES:
+        if not _exists(con, "contact_cells"):
+            index_cells(con, p, log)
+        return [_cell_rounds(con, p, log)]
+    levels = [_rounds(con, p, log, 1)]
+    if sql.materialise(con, "match/15_pending"):
+        con.execute("create or replace temp view asked as select * from pending").fetchall()
+        levels.append(_rounds(con, p, log, 2))
+    return levels
+
+
+def search(con, p, log, what, refute=False):
     """Find the best match of every grasp in table ``todo`` (part, candidate) in every
     other part; append rows (part, candidate, match_part, member_order) to ``found``.
 
+    With ``refute`` (n >= 4 clamps; the threshold loop, which looks for grasps common to
+    all parts): a grasp is first searched in one part only (``sql/match/refute/``, where
+    it is likeliest to have no match), and only if it matches there in the others. A
+    grasp with no match there, or one the distance key rules out in some part, is not
+    common: its pair goes to ``ruled_out``, and the grasp is left unsearched (the cover
+    search may search it later). Table ``todo`` then holds the grasps searched.
+
     Returns
     -------
-    dict : grasps, per level its probes, list members, rounds and matches; seconds
+    dict : grasps, per level its probes, list members, rounds and matches; grasps refuted; seconds
     """
     t = time.perf_counter()
     if p["clamps"] >= 4:
         rule_out(con, p, log)
     sql.materialise(con, "match/10_probes", {"cone_deg": p["cone_deg"]})
-    log(f"matches: {what}: {_count(con, 'todo'):,} grasps")
-    con.execute("create or replace temp view asked as select * from probes").fetchall()
-    if p["clamps"] >= 4 and _count(con, "probes") >= CELL_PROBES:
-        if not _exists(con, "contact_cells"):
-            index_cells(con, p, log)
-        levels = [_cell_rounds(con, p, log)]
+    grasps = _count(con, "todo")
+    log(f"matches: {what}: {grasps:,} grasps")
+    refuted = 0
+    if refute and p["clamps"] >= 4:
+        sql.materialise(con, "match/refute/first_probes", {"others": _parts(con) - 1})
+        con.execute("create or replace temp view asked as select * from first_probes").fetchall()
+        levels = _probe(con, p, log)
+        refuted = sql.materialise(con, "match/refute/refuted_here")
+        con.execute("insert into ruled_out select * from refuted_here").fetchall()
+        survivors = sql.materialise(con, "match/refute/survivors")
+        log(f"matches: {grasps - survivors:,} of {grasps:,} grasps serve not every part "
+            f"({refuted:,} without a match in their first part)")
+        con.execute("create or replace temp table todo as select * from survivors").fetchall()
+        sql.materialise(con, "match/10_probes", {"cone_deg": p["cone_deg"]})
+        sql.materialise(con, "match/refute/second_probes")
+        con.execute("create or replace temp view asked as select * from second_probes").fetchall()
+        levels += _probe(con, p, log)
+        refuted = grasps - survivors
     else:
-        levels = [_rounds(con, p, log, 1)]
-        if sql.materialise(con, "match/15_pending"):
-            con.execute("create or replace temp view asked as select * from pending").fetchall()
-            levels.append(_rounds(con, p, log, 2))
+        con.execute("create or replace temp view asked as select * from probes").fetchall()
+        levels = _probe(con, p, log)
     con.execute("insert into searched select part, candidate from todo").fetchall()
-    return {"grasps": _count(con, "todo"), "levels": levels, "seconds": time.perf_counter() - t}
+    return {"grasps": _count(con, "todo"), "refuted": refuted, "levels": levels,
+            "seconds": time.perf_counter() - t}
 
 
 def serves_all(con, table, parts):
@@ -432,9 +471,9 @@ class Searches:
     def reach_bounds(self):
         """Table ``bounds`` (step 7) for the cover search: here already."""
 
-    def search(self, what):
+    def search(self, what, refute=False):
         """Search the grasps of table ``todo`` (see :func:`search`)."""
-        return search(self.con, self.p, self.log, what)
+        return search(self.con, self.p, self.log, what, refute)
 
     def matches(self):
         """Step 17: table ``matches``."""
@@ -549,7 +588,8 @@ WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "
                "groups", "group_cells", "reach", "bounds", "worst", "todo", "probes", "pending", "lists", "open", "hits",
                "still_open", "found", "searched", "common", "ranges", "ruled_out", "key_features",
                "cell_members", "contact_cells",
-               "key_nodes", "seeds", "seen_sets", "open_sets", "needed", "cover_todo", "singletons")
+               "key_nodes", "seeds", "seen_sets", "open_sets", "needed", "cover_todo", "singletons",
+               "first_probes", "refuted_here", "survivors", "second_probes")
 
 
 def drop_work_tables(con):
@@ -589,7 +629,7 @@ def bounded(con, log, keep, searches, no_common="all"):
         threshold = best if best is not None else -math.inf
         if not sql.materialise(con, "match/09_todo", {"threshold": threshold, "batch": batch}):
             break
-        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}"))
+        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}", refute=True))
         found = _best_common(con, parts - 1, keep)
         if found is not None and (best is None or found > best):
             best = found

@@ -41,16 +41,23 @@ class JoinRange:
         """This range's rows of table ``bounds`` (step 7), the columns the cover search reads."""
         return self.con.sql("select part, candidate, q, match_part, q_max from bounds").to_arrow_table()
 
-    def search(self, todo, parts, what):
-        """Search the grasps ``todo`` (part, candidate) of this range: their best matches
-        (part, candidate, match_part, member_order, match_q) and the search's statistics."""
+    def search(self, todo, parts, what, refute=False):
+        """Search the grasps ``todo`` (part, candidate) of this range
+        (:func:`pipeline.join.matches.search`): their best matches (part, candidate,
+        match_part, member_order, match_q), the search's statistics, the grasps searched
+        (all of ``todo`` but, with ``refute``, those refuted) and the pairs found to have no
+        match (``ruled_out`` rows of these grasps)."""
         matches.reset_found(self.con)
         self.con.register("todo_rows", todo)
         self.con.execute("create or replace temp table todo as select part, candidate from todo_rows").fetchall()
+        self.con.execute("create or replace temp table range_todo as select * from todo").fetchall()
         self.con.unregister("todo_rows")
-        stats = matches.Searches(self.con, self.p, self.log, parts).search(what)
+        stats = matches.Searches(self.con, self.p, self.log, parts).search(what, refute)
         sql.materialise(self.con, "match/split/range_hits")
-        return self.con.table("range_hits").to_arrow_table(), stats
+        ruled = self.con.sql("select x.* from ruled_out as x semi join range_todo as t "
+                             "on t.part = x.part and t.candidate = x.candidate").to_arrow_table()
+        return (self.con.table("range_hits").to_arrow_table(), stats,
+                self.con.table("todo").to_arrow_table(), ruled)
 
     def write(self, found, path):
         """Step 17 for this range's ``found`` rows, written to ``path`` (atomically)."""
@@ -67,7 +74,7 @@ class RangeSearches:
     """The driver's side of the split join, with the methods of
     :class:`pipeline.join.matches.Searches`: tables ``range_refs`` (every reference, its q and
     its range's bin), ``refs`` (a view of it), ``worst``, ``bounds`` (for the cover search),
-    ``todo``, ``found``, ``members``
+    ``todo``, ``found``, ``ruled_out``, ``members``
     (the q of every member found) and ``searched`` are in the driver's ``con``, so the
     bounded mode's loop (:func:`pipeline.join.matches.bounded`) runs there unchanged."""
 
@@ -88,6 +95,8 @@ class RangeSearches:
                        for k, (lo, hi) in enumerate(self.ranges)]
         matches.reset_found(con)
         con.execute("create or replace temp table searched (part varchar, candidate bigint)").fetchall()
+        con.execute("create or replace temp table ruled_out "
+                    "(part varchar, candidate bigint, match_part varchar)").fetchall()
         con.execute("create or replace temp table members "
                     "(part varchar, member_order bigint, q double)").fetchall()
         log(f"matches: {n_refs:,} grasps in {len(self.ranges)} ranges of their first side bin "
@@ -116,26 +125,30 @@ class RangeSearches:
         sql.materialise(self.con, f"match/split/range_{name}", {"lo": lo, "hi": hi})
         return self.con.table(f"range_{name}").to_arrow_table()
 
-    def search(self, what):
+    def search(self, what, refute=False):
         t = time.perf_counter()
         con = self.con
         calls = []
         for k, a in enumerate(self.actors):
             todo = self._share("todo", k)
             if todo.num_rows:
-                calls.append(a.search.remote(todo, self.parts, what))
+                calls.append(a.search.remote(todo, self.parts, what, refute))
         results = self.cluster.get(calls, f"matches: {what}")
-        for found, _ in results:
+        n = 0
+        for found, _, searched, ruled in results:
             con.register("found_rows", found)
             con.execute("insert into found select part, candidate, match_part, member_order from found_rows").fetchall()
             con.execute("insert into members select distinct f.match_part, f.member_order, f.match_q "
                         "from found_rows as f anti join members as m "
                         "on m.part = f.match_part and m.member_order = f.member_order").fetchall()
             con.unregister("found_rows")
-        n = con.execute("select count(*) from todo").fetchall()[0][0]
-        con.execute("insert into searched select part, candidate from todo").fetchall()
+            for table, rows in (("searched", searched), ("ruled_out", ruled)):
+                con.register("range_rows", rows)
+                con.execute(f"insert into {table} select * from range_rows").fetchall()
+                con.unregister("range_rows")
+            n += searched.num_rows
         self.log(f"matches: {what}: {n:,} grasps over {len(calls)} ranges ({time.perf_counter() - t:.1f} s)")
-        return {"grasps": n, "ranges": [s for _, s in results], "seconds": time.perf_counter() - t}
+        return {"grasps": n, "ranges": [s for _, s, _, _ in results], "seconds": time.perf_counter() - t}
 
     def matches(self):
         paths = [str(self.cluster.work / f"matches-{k}.parquet") for k in range(len(self.actors))]

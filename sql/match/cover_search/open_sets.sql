@@ -3,7 +3,8 @@
 -- 'top' (only a grasp whose own q is at least $threshold, the best cover's worst-part q),
 -- its own part and every part it reaches with a q_max of at least $threshold (a match
 -- below it would make it worth less).
--- input tables: refs, searched, bounds; parameter: $threshold
+-- A part where the grasp is known to have no match (ruled_out) is not reached.
+-- input tables: refs, searched, bounds, ruled_out; parameter: $threshold
 with open_refs as (
     select r.part, r.candidate, r.q
     from refs as r
@@ -19,6 +20,8 @@ reached as (
     from open_refs as o
     join bounds as b
         on b.part = o.part and b.candidate = o.candidate
+    anti join ruled_out as x
+        on x.part = b.part and x.candidate = b.candidate and x.match_part = b.match_part
 )
 
 select part, candidate, any_value(q) as q, 'any' as kind, list(served_part order by served_part) as parts
