@@ -52,7 +52,7 @@ For n >= 4 clamps two more steps cut the work to the candidates near a match:
   best match found: the best match, exactly, with the work following the cells near it.
 
 In the threshold loop of bounded mode (below), which looks for grasps common to all
-parts, an n >= 4 grasp is first searched in one part, where it is likeliest to have no
+parts, while no common grasp is known an n >= 4 grasp is first searched in one part, where it is likeliest to have no
 match (``sql/match/refute/``); only if it matches there is it searched in the others. A
 grasp with no match in some part cannot be common, so its other probes wait (the cover
 search may need them).
@@ -629,7 +629,9 @@ def bounded(con, log, keep, searches, no_common="all"):
         threshold = best if best is not None else -math.inf
         if not sql.materialise(con, "match/09_todo", {"threshold": threshold, "batch": batch}):
             break
-        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}", refute=True))
+        # while no common grasp is known, refute first: most grasps then serve not every part
+        search_stats.append(searches.search(f"grasps whose worst-part q can reach {threshold:.6g}",
+                                            refute=best is None))
         found = _best_common(con, parts - 1, keep)
         if found is not None and (best is None or found > best):
             best = found
