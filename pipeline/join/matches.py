@@ -52,10 +52,10 @@ For n >= 4 clamps two more steps cut the work to the candidates near a match:
   best match found: the best match, exactly, with the work following the cells near it.
 
 In the threshold loop of bounded mode (below), which looks for grasps common to all
-parts, while no common grasp is known an n >= 4 grasp is first searched in one part, where it is likeliest to have no
-match (``sql/match/refute/``); only if it matches there is it searched in the others. A
-grasp with no match in some part cannot be common, so its other probes wait (the cover
-search may need them).
+parts, while no common grasp is known an n >= 4 grasp is first searched in one part,
+where it is likeliest to have no match (``sql/match/refute/``); only if it matches there
+is it searched in the others. A grasp with no match in some part cannot be common, so
+its other probes wait (the cover search may need them).
 
 ``sql/match/descent/`` holds the descent's inputs to these steps and ``sql/match/split/``
 the split join's ranges.
@@ -308,11 +308,11 @@ def search(con, p, log, what, refute=False):
         sql.materialise(con, "match/refute/first_probes", {"others": _parts(con) - 1})
         con.execute("create or replace temp view asked as select * from first_probes").fetchall()
         levels = _probe(con, p, log)
-        refuted = sql.materialise(con, "match/refute/refuted_here")
+        no_match = sql.materialise(con, "match/refute/refuted_here")
         con.execute("insert into ruled_out select * from refuted_here").fetchall()
         survivors = sql.materialise(con, "match/refute/survivors")
         log(f"matches: {grasps - survivors:,} of {grasps:,} grasps serve not every part "
-            f"({refuted:,} without a match in their first part)")
+            f"({no_match:,} without a match in their first part)")
         con.execute("create or replace temp table todo as select * from survivors").fetchall()
         sql.materialise(con, "match/10_probes", {"cone_deg": p["cone_deg"]})
         sql.materialise(con, "match/refute/second_probes")
