@@ -12,7 +12,7 @@ ARGS   ?=
 RUN    ?= runs/plates
 ROOT   ?=
 
-.PHONY: run test bench venv example clean sql nightly browser docs
+.PHONY: run test bench venv example clean sql nightly browser solver docs
 
 venv: $(VENV)/.installed
 
@@ -25,7 +25,7 @@ $(VENV)/.installed: requirements.txt
 example: venv
 	@test -d $(EXAMPLE) || $(PY) -m pipeline example $(EXAMPLE)
 
-run: venv
+run: venv solver
 	@if [ "$(PARTS)" = "$(EXAMPLE)" ]; then $(MAKE) --no-print-directory example; fi
 	$(PY) -m pipeline run "$(PARTS)" --config "$(CONFIG)" --out "$(OUT)" $(ARGS)
 
@@ -34,8 +34,13 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
 	  apt-get install -y -qq chromium) >/dev/null 2>&1 || echo "note: chromium not installed; the browser test will skip"; }
 
+# the shell sag runs CalculiX (Debian's calculix-ccx); installed here where apt-get can
+solver:
+	@command -v ccx >/dev/null 2>&1 || { (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y -qq calculix-ccx) >/dev/null 2>&1 || echo "note: calculix-ccx not installed; the sag falls back to the plate and the shell tests skip"; }
+
 # one pytest-xdist worker per core; a test file runs whole on one worker, so its module fixtures run once
-test: venv browser
+test: venv browser solver
 	$(PY) -m pytest -q -n auto --dist loadfile tests
 
 nightly: venv

@@ -2,13 +2,18 @@
 
     .venv/bin/python bench/bench_physics.py design [--repeat 3]   # seconds added to a run
     .venv/bin/python bench/bench_physics.py rank                  # cover.rank by physics
+    .venv/bin/python bench/bench_physics.py shell [--family ...]   # the shell sag: cost, plate, refinement
 
 ``design`` runs each family (its own config, a fresh process per repeat) and reports the
 seconds the design stage spends in physics (epsilon, loads, sag, position error of every
 placement) against the whole run, medians, and every placement's values. ``rank`` runs
 doors4 (default config) with ``cover.rank`` = q, epsilon, sag and load and reports the
-cover and join seconds and the chosen grasp's worst-part values. Results go to
-``bench/out/physics.json``.
+cover and join seconds and the chosen grasp's worst-part values. ``shell`` runs each
+family once (default: the shell sag) and reports the design stage's physics seconds,
+each placement's shell sag against the plate's on the same placement, and the
+refinement check: the shell sag again on the part with every triangle split into four
+(the contact is the middle child's centroid, the parent's own), and the change. Results
+go to ``bench/out/physics.json``.
 """
 import argparse
 import json
@@ -19,8 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
+sys.path.insert(0, str(ROOT))
 
 FAMILIES = {
     "doors4 paper": (SHARED / "parts/doors4", "configs/paper.toml", []),
@@ -56,6 +64,7 @@ def _placements(doc):
                          "largest_load_n": max(pl["clamp_load_n"]) if pl["clamp_load_n"] else None,
                          "load_direction": pl["load_direction"], "safety_factor": pl["safety_factor"],
                          "sag_mm": pl["sag_mm"], "flat": "flat sheet" in pl["sag_model"],
+                         "sag_model": pl["sag_model"],
                          "held_area_fraction": pl["sag_held_area_fraction"],
                          "position_error_mm": max(pl["position_error_mm"])})
     return rows
@@ -88,10 +97,10 @@ def design(repeat, only=None):
         for r in rows:
             eps = f"{r['epsilon']:.4f}" if not r["epsilon_reason"] else f"0 ({r['epsilon_reason']})"
             load = f"{r['largest_load_n']:.1f} N ({r['load_direction']})" if r["largest_load_n"] else "not held"
-            sag = "no plate value" if r["sag_mm"] is None else f"{r['sag_mm']:.2f} mm"
+            sag = "no sag" if r["sag_mm"] is None else f"{r['sag_mm']:.2f} mm"
             print(f"    grasp {r['grasp']} {r['part']}: {r['mass_kg']:.3f} kg, t {r['thickness_mm']:.2f} mm; "
                   f"epsilon {eps}; largest load {load}, safety factor {r['safety_factor']:.1f}; sag "
-                  f"{sag} ({'flat' if r['flat'] else 'not flat'}, {100 * r['held_area_fraction']:.0f} % "
+                  f"{sag} ({r['sag_model'][:30]}, {100 * (r['held_area_fraction'] or 0):.0f} % "
                   f"of the area modelled); position error {r['position_error_mm']:.2f} mm", flush=True)
     return out
 
@@ -121,15 +130,77 @@ def rank(repeat):
     return out
 
 
+def refined(part):
+    """``part`` with every triangle split into four (:func:`pipeline.core.geometry.subdivide`)."""
+    from pipeline.core.geometry import subdivide
+    from pipeline.mesh.parts import Part
+
+    v, f = subdivide(part.vertices, part.faces)
+    return Part(part.name, part.path, part.sha256, v, f, part.units, thickness_mm=part.thickness_mm)
+
+
+def shell(only=None):
+    from pipeline.core import config
+    from pipeline.design import physics
+    from pipeline.design import shell as shells
+    from pipeline.mesh import parts as parts_mod
+
+    out = {}
+    for label, (parts, cfg_path, sets) in FAMILIES.items():
+        if only and label not in only:
+            continue
+        if not parts.is_dir():
+            print(f"{label}: {parts} is absent, skipped", flush=True)
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            r = _run(parts, cfg_path, sets, Path(tmp) / "r")
+        if r["rc"]:
+            print(f"{label}: failed: {r.get('error')}", flush=True)
+            out[f"{label} shell"] = {"failed": r.get("error")}
+            continue
+        cfg = config.load(ROOT / cfg_path, sets)
+        files = {p.stem: p for p in parts_mod.discover(parts)}
+        rows = []
+        for gi, g in enumerate(r["doc"]["grasps"]):
+            for name, pl in g["placements"].items():
+                part = parts_mod.load(files[name], cfg)
+                thick = physics.thickness_mm(part, cfg)
+                pts, faces = np.array(pl["points"]), np.array(pl["faces"])
+                plate = physics.Plate(part, cfg).sag(pts, faces)["sag_mm"]
+                gravity = -np.array(pl["transform"])[2, :3]
+                fine = refined(part)
+                t = time.perf_counter()
+                try:
+                    again = shells.Shell(fine, cfg, thick).sag(pts, 4 * faces + 3, gravity, timeout=600)["sag_mm"]
+                except shells.SolverError as e:
+                    again = None
+                    print(f"    {name}: the refined solve failed: {e}", flush=True)
+                row = {"grasp": gi, "part": name, "triangles": len(part.faces), "shell_mm": pl["sag_mm"],
+                       "plate_mm": plate, "refined_mm": again, "refined_seconds": time.perf_counter() - t,
+                       "change": None if again is None or not pl["sag_mm"] else again / pl["sag_mm"] - 1}
+                rows.append(row)
+                ch = "-" if row["change"] is None else f"{100 * row['change']:+.1f} %"
+                print(f"    grasp {gi} {name} ({len(part.faces)} triangles): shell {pl['sag_mm']} mm, plate "
+                      f"{plate} mm; refined x4 {again} mm ({ch}, {row['refined_seconds']:.1f} s)", flush=True)
+        out[f"{label} shell"] = {"physics_seconds": r["physics_design"], "design_seconds": r["seconds"]["design"],
+                                 "total_seconds": r["total"], "placements": rows}
+        worst = max((abs(x["change"]) for x in rows if x["change"] is not None), default=None)
+        print(f"{label}: design physics {r['physics_design']:.1f} s (design stage {r['seconds']['design']:.1f} s, "
+              f"run {r['total']:.1f} s); {len(rows)} placements; largest refinement change "
+              f"{'-' if worst is None else f'{100 * worst:.1f} %'}", flush=True)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("design", "rank"))
+    ap.add_argument("what", choices=("design", "rank", "shell"))
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--family", action="append", help="design: only these labels (default: all)")
     a = ap.parse_args(argv)
     if not (SHARED / "parts").is_dir():
         sys.exit(f"{SHARED}/parts is absent")
-    res = design(a.repeat, a.family) if a.what == "design" else rank(a.repeat)
+    res = (design(a.repeat, a.family) if a.what == "design" else rank(a.repeat) if a.what == "rank"
+           else shell(a.family))
     path = ROOT / "bench/out/physics.json"
     path.parent.mkdir(exist_ok=True)
     old = json.loads(path.read_text()) if path.exists() else {}

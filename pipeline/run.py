@@ -19,7 +19,8 @@
     out/ranking.parquet                      the grasps cover.rank compared by their physics
     out/design.json, out/design.parquet      the verified end-effector design, with the
                                              physics of every placement (pipeline.design.physics)
-    out/deflection.parquet                   the sag of every placement at the plate's vertices
+    out/deflection.parquet                   the sag of every placement at the sag model's nodes
+    out/fe/grasp-<g>/<part>.inp              the CalculiX deck of each placement's shell sag
     out/design.glb, out/design.step          the design for other tools (pipeline.design.export)
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
@@ -35,6 +36,7 @@ the stages that read it and those after them.
 import fcntl
 import hashlib
 import json
+import math
 import os
 import resource
 import shutil
@@ -343,28 +345,43 @@ def _cover_back(ctx, record):
 
 def _design(ctx):
     cand_rows, match_rows = gripper.lookups(ctx.con(), ctx.chosen, quality.clamps(ctx.cfg))
-    ev = physics.Evaluator(ctx.cfg)
+    ev = physics.Evaluator(ctx.cfg, workdir=ctx.out / "fe", keep_decks=True)
     ctx.doc = gripper.build(ctx.chosen, cand_rows, match_rows, {p.name: p for p in ctx.loaded}, ctx.cfg,
                             own_windows=ctx.window.own, evaluator=ev)
     ctx.checked = gripper.verify(ctx.doc, {p.name: p.path for p in ctx.loaded}, ctx.cfg)
-    ctx.physics_seconds = ev.seconds
-    ctx.log(f"design: physics of {ev.placements} placements ({ev.seconds:.1f} s)")
+    ctx.physics_seconds, ctx.physics_notes = ev.seconds, ev.notes
+    ctx.log(f"design: physics of {ev.placements} placements, sag by the {ev.sag_model} ({ev.seconds:.1f} s)")
     _physics_warnings(ctx)
     ctx.before_writing()
     store.write_text(json.dumps(ctx.doc, indent=1), ctx.out / "design.json")
     store.write_table(gripper.table(ctx.doc), ctx.out / "design.parquet")
     store.write_table(gripper.deflection_table(ctx.doc, ev), ctx.out / "deflection.parquet")
+    gripper.write_decks(ctx.doc, ev, ctx.out / "fe")
     export.write_glb(ctx.doc, {p.name: p for p in ctx.loaded}, ctx.out / "design.glb")
     export.write_step(ctx.doc, ctx.out / "design.step")
-    return {"checked": ctx.checked, "physics_seconds": ev.seconds}
+    return {"checked": ctx.checked, "physics_seconds": ev.seconds, "physics_notes": ev.notes}
 
 
 def _physics_warnings(ctx):
-    force = ctx.cfg["physics"]["clamp_force_n"]
+    ph = ctx.cfg["physics"]
+    force = ph["clamp_force_n"]
+    for note in ctx.physics_notes:
+        ctx.warn(note)
+    sizes = {p.name: float(np.ptp(p.vertices, axis=0).max()) for p in ctx.loaded}
     for gi, g in enumerate(ctx.doc["grasps"]):
         for name, pl in g["placements"].items():
             if pl["epsilon_reason"]:
                 ctx.warn(f"grasp {gi}, part {name}: epsilon is 0: {pl['epsilon_reason']}")
+            if pl["sag_mm"] is None:
+                ctx.warn(f"grasp {gi}, part {name}: no sag: {pl['sag_reason']}")
+            elif pl["sag_mm"] > sizes.get(name, math.inf):
+                ctx.warn(f"grasp {gi}, part {name}: the sag {pl['sag_mm']:.3g} mm is larger than the part "
+                         f"({sizes[name]:.0f} mm): its pads leave it nearly free to turn, so the value is no shape; "
+                         "the part needs more or wider-spread clamps")
+            elif pl["sag_model"].startswith("CalculiX") and not ph["nonlinear"] and pl["sag_mm"] > pl["thickness_mm"]:
+                ctx.warn(f"grasp {gi}, part {name}: the linear sag {pl['sag_mm']:.3g} mm passes the sheet's thickness "
+                         f"({pl['thickness_mm']:.3g} mm), where linear theory errs high (membrane action stiffens "
+                         "the sheet); physics.nonlinear = true solves it with NLGEOM")
             if pl["safety_factor"] < 1:
                 need = f"{max(pl['clamp_load_n']):.0f} N" if pl["clamp_load_n"] else "more than any force"
                 ctx.warn(f"grasp {gi}, part {name}: a clamp must press with {need} to hold the part at "
@@ -375,7 +392,7 @@ def _physics_warnings(ctx):
 def _design_back(ctx, record):
     ctx.doc = json.loads((ctx.out / "design.json").read_text())
     ctx.checked = record["checked"]
-    ctx.physics_seconds = record.get("physics_seconds")
+    ctx.physics_seconds, ctx.physics_notes = record.get("physics_seconds"), record.get("physics_notes", [])
     _physics_warnings(ctx)
 
 
@@ -437,7 +454,8 @@ STAGES = (
     # (in bounded mode the join searches until it holds the grasps the rank will compare)
     Stage("matches", ("candidates",), ("matches.parquet", "descent.parquet"), _matches, _matches_back),
     Stage("cover", ("matches",), ("cover.parquet", "ranking.parquet"), _cover, _cover_back),
-    Stage("design", ("cover",), ("design.json", "design.parquet", "deflection.parquet", "design.glb", "design.step"),
+    Stage("design", ("cover",), ("design.json", "design.parquet", "deflection.parquet", "fe", "design.glb",
+                                 "design.step"),
           _design, _design_back),
     Stage("report", ("design",), ("run.json", "report.html"), _report, _nothing_back),
 )

@@ -31,15 +31,26 @@ def off(vertices, faces):
     return ("\n".join(lines + [f"3 {a} {b} {c}" for a, b, c in faces]) + "\n").encode()
 
 
-def chromium():
-    """The Debian chromium's path, or a skip (a failure when SMCOG_REQUIRE_BROWSER is set, as in CI)."""
-    path = shutil.which("chromium") or shutil.which("chromium-browser")
+def _installed(path, msg, env):
+    """``path``, or a skip with ``msg`` when it is None (a failure when ``env`` is set, as in CI)."""
     if path is None:
-        msg = "chromium is not installed (make test installs it with apt-get where it can)"
-        if os.environ.get("SMCOG_REQUIRE_BROWSER"):
+        if os.environ.get(env):
             pytest.fail(msg)
         pytest.skip(msg)
     return path
+
+
+def chromium():
+    """The Debian chromium's path, or a skip (a failure when SMCOG_REQUIRE_BROWSER is set, as in CI)."""
+    return _installed(shutil.which("chromium") or shutil.which("chromium-browser"),
+                      "chromium is not installed (make test installs it with apt-get where it can)",
+                      "SMCOG_REQUIRE_BROWSER")
+
+
+def ccx():
+    """CalculiX's ``ccx`` path, or a skip (a failure when SMCOG_REQUIRE_CCX is set, as in CI)."""
+    return _installed(shutil.which("ccx"), "ccx is not installed (make test installs Debian's calculix-ccx with "
+                                           "apt-get where it can)", "SMCOG_REQUIRE_CCX")
 
 
 def family(rng, n_parts=3, per_part=700, flat=False):

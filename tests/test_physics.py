@@ -237,6 +237,55 @@ def test_every_design_placement_carries_its_physics(plates_run):
     assert "Physics per part" in (plates_run / "report.html").read_text()
 
 
+def test_each_placements_deck_reruns_to_its_sag(plates_run, tmp_path):
+    import json
+    import subprocess
+
+    import pyarrow.parquet as pq
+
+    from pipeline.core import store
+    from pipeline.design import shell
+
+    from helpers import ccx
+
+    exe = ccx()
+    doc = json.loads((plates_run / "design.json").read_text())
+    field = pq.read_table(plates_run / "deflection.parquet").to_pydict()
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            assert pl["sag_model"].startswith("CalculiX S6") and pl["sag_reason"] is None
+            deck = plates_run / "fe" / f"grasp-{gi}" / f"{store.part_name(name)}.inp"
+            (tmp_path / "again.inp").write_text(deck.read_text())
+            subprocess.run([exe, "-i", "again"], cwd=tmp_path, check=True, capture_output=True)
+            u = shell._last_displacements((tmp_path / "again.dat").read_text())[:, 1:]
+            assert np.linalg.norm(u, axis=1).max() == pytest.approx(pl["sag_mm"], rel=1e-9)
+            mine = [i for i, (p, k) in enumerate(zip(field["part"], field["grasp"])) if p == name and k == gi]
+            uvw = np.array([[field[c][i] for c in ("ux", "uy", "uz")] for i in mine])
+            assert np.linalg.norm(uvw, axis=1) == pytest.approx(np.array(field["w"])[mine], rel=1e-9)
+
+
+@pytest.mark.parametrize("setting,says", [("physics.thickness_mm=0.3", "physics.nonlinear = true"),
+                                          ("physics.solver_timeout_s=0.001", "physics.solver_timeout_s")])
+def test_a_large_linear_sag_or_a_failed_solve_is_a_warning_naming_the_key(example_family, tmp_path, setting,
+                                                                          says):
+    import json
+
+    from pipeline import run
+
+    from helpers import ccx
+
+    ccx()
+    res = run.run(example_family, tmp_path / "r", config.load(None, ["quality.beta=5000", "report.figures=false",
+                                                                     setting]), log=lambda m: None)
+    doc = json.loads((tmp_path / "r" / "design.json").read_text())
+    placements = [(gi, name) for gi, g in enumerate(doc["grasps"]) for name in g["placements"]]
+    warned = [w for w in res["warnings"] if says in w]
+    assert len(warned) >= 1 and all(w.startswith("grasp ") for w in warned)
+    if "timeout" in setting:
+        assert len(warned) == len(placements)
+        assert all(pl["sag_mm"] is None for g in doc["grasps"] for pl in g["placements"].values())
+
+
 @pytest.fixture(scope="module")
 def ranked_run(example_family, tmp_path_factory):
     from pipeline import run
@@ -274,7 +323,8 @@ def test_rank_by_sag_without_a_common_grasp_keeps_the_minimum_cover(tmp_path):
     from pipeline.mesh import examples
 
     examples.write_flange_family(tmp_path / "parts")
-    sets = ["descent.enabled=false", "quality.beta=20000", "report.figures=false"]
+    # the plate: this is the rank's choice, whatever the model (30 shell solves per part cost a minute)
+    sets = ["descent.enabled=false", "quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
     by_q = run.run(tmp_path / "parts", tmp_path / "q", config.load(None, sets), log=lambda m: None)
     res = run.run(tmp_path / "parts", tmp_path / "sag", config.load(None, sets + ["cover.rank=sag",
                                                                                   "cover.physics_top=30"]),

@@ -52,6 +52,9 @@ def test_openamr_thin_solids(shared, tmp_path):
     assert d["ran"] and d["leader"] == motor and d["stopped"] == "common"
     assert result["candidates"][motor] > 10_000
     assert result["common"] and result["grasps"] == 1
+    # the shell solved every placement (a 22-36 mm sag on the 0.79 mm side panel and cover)
+    for pl in doc["grasps"][0]["placements"].values():
+        assert pl["sag_model"].startswith("CalculiX S6") and pl["sag_mm"] > 0, pl["sag_reason"]
 
 
 def test_step_family_with_a_forbidden_zone(shared, tmp_path):
@@ -94,6 +97,12 @@ def test_shells_mixed_family(shared, tmp_path):
     table = pq.read_table(tmp_path / "r" / "parts.parquet").to_pydict()
     i = table["part"].index("03_ncac_taurus_wheel_rim_shell")
     assert table["t_junction_edges"][i] == 168
+    # the shell solves every placement, T-junctions included; the 139 kg body shell at three
+    # clamps is nearly free to turn, and the run says its sag is no shape
+    for name, pl in doc["grasps"][0]["placements"].items():
+        assert pl["sag_model"].startswith("CalculiX S6") and pl["sag_mm"] > 0, (name, pl["sag_reason"])
+    body = [w for w in result["warnings"] if "05_lsopt_car6_body_shell" in w and "larger than the part" in w]
+    assert len(body) == 1
 
 
 def test_forbidden_zone_removes_band_triangles(example_family):

@@ -11,7 +11,9 @@ import pytest
 from pipeline import run
 from pipeline.core import config
 
-BASE = ["quality.beta=5000", "report.figures=false"]   # the figures are test_report's
+# the figures are test_report's; the plate keeps 90 runs fast (the shell's own keys are
+# rerun from the shell's OTHER value below, and its runs in test_physics and test_shell)
+BASE = ["quality.beta=5000", "report.figures=false", "physics.sag_model=plate"]
 # another valid value for every key of the stages that cache (a new key must be added)
 OTHER = {
     "boundary.layers": 4,
@@ -43,6 +45,10 @@ OTHER = {
     "physics.acceleration_g": 0.5,
     "physics.clamp_force_n": 300.0,
     "physics.pad_radius_mm": 25.0,
+    "physics.sag_model": "shell",
+    "physics.nonlinear": True,
+    "physics.shell_refine": 1,
+    "physics.solver_timeout_s": 0.001,
     "physics.youngs_modulus_gpa": 70.0,
     "physics.poisson": 0.33,
     "physics.density_kg_m3": 2700.0,

@@ -117,6 +117,16 @@ SCHEMA = (
        "the largest clamp load", "cover design", lo=0, lo_open=True),
     _k("physics.pad_radius_mm", 15.0, "float", "radius of the pad a clamp holds fixed (displacement and rotation) "
        "for the sag", "cover design", lo=0, lo_open=True),
+    _k("physics.sag_model", "shell", "choice", "how the sag is computed", "cover design",
+       choices={"shell": "CalculiX S6 shells on the part in 3D (`ccx`, Debian package calculix-ccx; physics.md)",
+                "plate": "a Kirchhoff plate on the part projected onto its best-fit plane (the check on flat parts)"}),
+    _k("physics.nonlinear", False, "bool", "the shell's sag with geometric nonlinearity (NLGEOM: large "
+       "deflection, membrane stiffening); worth it once the linear sag passes the thickness", "cover design"),
+    _k("physics.shell_refine", 0, "int", "times the part's triangulation is split into four for the shell "
+       "alone (each halves the element size and costs about 4x; the refinement check in benchmarks.md)",
+       "cover design", lo=0, hi=3),
+    _k("physics.solver_timeout_s", 120.0, "float", "time limit of one shell solve (s); past it the placement's "
+       "sag is null with the reason", "cover design", lo=0, lo_open=True),
     _k("physics.youngs_modulus_gpa", 210.0, "float", "E of the sheet (steel)", "cover design", lo=0, lo_open=True),
     _k("physics.poisson", 0.3, "float", "Poisson's ratio", "cover design", lo=0, hi=0.49),
     _k("physics.density_kg_m3", 7850.0, "float", "density (mass = area x thickness x density)", "cover design",

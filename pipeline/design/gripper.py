@@ -14,12 +14,14 @@ Per clamp the design also gives its approach direction on every part (how it sli
 onto the sheet edge) and whether it needs a rotary degree of freedom (:func:`approaches`).
 """
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 
 import pyarrow as pa
 
-from ..core import rule
+from ..core import rule, store
 from ..core.errors import VerificationError
 from ..core.geometry import boundary_edges, face_geometry, position_error
 from ..mesh import parts
@@ -179,18 +181,43 @@ def table(doc):
 
 
 def deflection_table(doc, evaluator):
-    """The sag field of every placement (``deflection.parquet``): per grasp, part and plate
-    vertex its position (part coordinates) and deflection ``w`` (mm)."""
-    grasp, part, xyz, w = [], [], [np.empty((0, 3))], [np.empty(0)]
+    """The sag field of every placement (``deflection.parquet``): per grasp, part and node of
+    the sag model (the shell's nodes, or the plate's vertices) its position ``x, y, z``
+    (part coordinates), displacement ``ux, uy, uz`` and deflection ``w`` (mm: ``|u|`` for
+    the shell, the signed normal deflection for the plate). A placement whose solve failed
+    has no rows."""
+    grasp, part, xyz, u, w = [], [], [np.empty((0, 3))], [np.empty((0, 3))], [np.empty(0)]
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
-            w.append(evaluator.deflections[(name, tuple(pl["faces"]))])
-            xyz.append(evaluator.plates[name].points)
+            field = evaluator.deflections[(name, tuple(pl["faces"]))]
+            xyz.append(field["points"])
+            u.append(field["u"])
+            w.append(field["w"])
             grasp += [gi] * len(w[-1])
             part += [name] * len(w[-1])
-    xyz = np.concatenate(xyz)
+    xyz, u = np.concatenate(xyz), np.concatenate(u)
     return pa.table({"grasp": pa.array(grasp, pa.int64()), "part": pa.array(part, pa.string()),
-                     "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "w": np.concatenate(w)})
+                     "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "ux": u[:, 0], "uy": u[:, 1], "uz": u[:, 2],
+                     "w": np.concatenate(w)})
+
+
+def write_decks(doc, evaluator, folder):
+    """The CalculiX deck of every shell placement, ``<folder>/grasp-<g>/<part>.inp`` (the
+    part's name path-quoted), so that the user can rerun or refine it (``ccx -i``); the
+    folder is emptied first. Returns the number written."""
+    folder = Path(folder)
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    written = 0
+    for gi, g in enumerate(doc["grasps"]):
+        for name, pl in g["placements"].items():
+            deck = evaluator.decks.get((name, tuple(pl["faces"])))
+            if deck is not None:
+                (folder / f"grasp-{gi}").mkdir(exist_ok=True)
+                store.write_text(deck, folder / f"grasp-{gi}" / f"{store.part_name(name)}.inp")
+                written += 1
+    return written
 
 
 def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=None):
@@ -214,7 +241,7 @@ def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=
         position error; :mod:`pipeline.design.physics`); a new one when None.
     """
     evaluator = evaluator or physics.Evaluator(cfg)
-    grasps = []
+    grasps, jobs = [], []          # jobs: (placement, evaluate's arguments), solved together below
     for g in chosen["grasps"]:
         ref_part, ref_cand = g["part"], g["candidate"]
         ref_faces, q_ref, level_ref = cand_rows[(ref_part, ref_cand)]
@@ -243,7 +270,7 @@ def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=
                 "distance_error": ((d_p - d_g) / d_g).tolist(),
                 "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(len(faces))],
             }
-            places[name].update(evaluator.evaluate(loaded[name], p, n, faces, t, contacts))
+            jobs.append((places[name], (loaded[name], p, n, faces, t, contacts)))
             quality[name] = float(q)
         grasp = {
             "parts": list(g["parts"]),
@@ -255,8 +282,11 @@ def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=
             "axes": axes.tolist(),
             "placements": places,
         }
-        approaches(grasp, loaded)
         grasps.append(grasp)
+    for (pl, _), values in zip(jobs, evaluator.evaluate_many([args for _, args in jobs])):
+        pl.update(values)
+    for grasp in grasps:
+        approaches(grasp, loaded)
     return {
         "units": "mm",
         "config": cfg,

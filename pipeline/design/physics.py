@@ -22,16 +22,21 @@ labelled contacts ``points, normals : (n, 3) float`` in part coordinates.
   two jaws press with, ``sum_k a_ik`` (its reaction force is at most ``sqrt(1 + mu^2)``
   times that); the linear program (HiGHS) minimises the largest load, and the worst of
   the six directions is reported. ``safety_factor = physics.clamp_force_n / max load``.
-* **sag** (:class:`Plate`): the largest deflection under the part's own weight, gravity
-  normal to the sheet, with each clamp holding a pad of ``physics.pad_radius_mm`` fixed
-  in displacement and rotation. A Kirchhoff plate, Morley elements (scikit-fem), on the
-  part's own triangulation projected onto its best-fit plane; see :class:`Plate` for the
-  model and its limits on sheets that are not flat.
+* **sag**: the largest displacement under the part's own weight, each clamp holding a pad
+  of ``physics.pad_radius_mm`` fixed in displacement and rotation. ``physics.sag_model``:
+  ``shell`` (the default) solves CalculiX S6 shells on the part as it is, in 3D, gravity
+  along the gripper's -z axis (:mod:`pipeline.design.shell`); ``plate`` is a Kirchhoff
+  plate, Morley elements (scikit-fem), on the part's own triangulation projected onto its
+  best-fit plane (:class:`Plate`, with its limits on sheets that are not flat), and the
+  fallback without ``ccx``.
 * **position error**: per clamp, the distance between the gripper's contact and the
   part's after the best-fit rigid motion (Kabsch) of the part's contacts onto the
   gripper's (:func:`pipeline.core.geometry.position_error`).
 """
 import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
@@ -40,6 +45,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
 from ..core.geometry import face_geometry, position_error
+from . import shell
 
 G = 9.80665                 # m/s^2
 RANK_TOL = 1e-9             # relative singular value below which wrenches do not span a direction
@@ -347,26 +353,42 @@ RANK_SIGN = {"epsilon": 1.0, "sag": -1.0, "load": 1.0}    # larger is better aft
 
 
 class Evaluator:
-    """The physics of placements, with each part's mass properties and plate built once.
+    """The physics of placements, with each part's mass properties, plate and shell built
+    once.
 
     ``evaluate(part, points, normals, faces, transform, gripper)`` gives one placement's
     values (the part's labelled contacts in part coordinates, ``transform`` part ->
-    gripper, ``gripper`` the gripper's contacts); ``only`` (``epsilon``, ``load`` or
+    gripper, ``gripper`` the gripper's contacts); :meth:`evaluate_many` gives several, the
+    shell solves in parallel on ``workers`` processes. ``only`` (``epsilon``, ``load`` or
     ``sag``: what a rank compares) computes that value alone. ``seconds`` is the time spent
     in it, ``placements`` the number computed (a placement met again is not recomputed),
-    ``deflections[(part, faces)]`` the deflection at the plate's vertices
-    (``plate(part).points``).
+    ``deflections[(part, faces)]`` the sag field (``points (m, 3)``, ``w (m,)`` and
+    ``u (m, 3)``), ``decks[(part, faces)]`` the CalculiX input of each shell solve (with
+    ``keep_decks``), ``notes`` what the run should warn about once. The solver runs in
+    temporary folders under ``workdir`` (the system's when None).
     """
 
-    def __init__(self, cfg, only=None):
-        self.cfg, self.only = cfg, only
-        self.props, self.plates, self.seconds, self.placements = {}, {}, 0.0, 0
-        self._memo, self.deflections = {}, {}
+    def __init__(self, cfg, only=None, workdir=None, keep_decks=False, workers=None):
+        self.cfg, self.only, self.workdir, self.keep_decks = cfg, only, workdir, keep_decks
+        self.workers = workers or max(1, min(os.cpu_count() or 1, 8))
+        self.props, self.plates, self.shells, self.seconds, self.placements = {}, {}, {}, 0.0, 0
+        self._memo, self.deflections, self.decks, self.notes = {}, {}, {}, []
+        self.sag_model = cfg["physics"]["sag_model"]
+        if self.sag_model == "shell" and shell.solver() is None and self._wants("sag"):
+            self.sag_model = "plate"
+            self.notes.append(f"ccx is not installed (Debian package {shell.PACKAGE}): the sag is the plate's "
+                              "(physics.sag_model = \"shell\" needs CalculiX; `make venv` installs it where "
+                              "apt-get can)")
 
     def plate(self, part):
         if part.name not in self.plates:
             self.plates[part.name] = Plate(part, self.cfg)
         return self.plates[part.name]
+
+    def shell(self, part):
+        if part.name not in self.shells:
+            self.shells[part.name] = shell.Shell(part, self.cfg, thickness_mm(part, self.cfg))
+        return self.shells[part.name]
 
     def _wants(self, what):
         return self.only in (None, what)
@@ -374,20 +396,35 @@ class Evaluator:
     def evaluate(self, part, points, normals, faces, transform, gripper):
         """Epsilon, clamp loads and safety factor, sag, and position error of one placement
         (a JSON-ready dict)."""
-        import time
+        return self.evaluate_many([(part, points, normals, faces, transform, gripper)])[0]
 
+    def evaluate_many(self, jobs):
+        """:meth:`evaluate` of each ``(part, points, normals, faces, transform, gripper)``
+        of ``jobs``, in order; the shell solves of new placements run in parallel."""
         t0 = time.perf_counter()
-        key = (part.name, tuple(int(f) for f in faces))
-        points, normals = np.asarray(points, float), np.asarray(normals, float)
-        if key not in self._memo:
-            self._memo[key] = self._physics(part, points, normals, faces, transform, key)
-            self.placements += 1
-        out = dict(self._memo[key])
-        out["position_error_mm"] = position_error(np.asarray(gripper, float), points).tolist()
+        keys, todo = [], {}
+        for part, points, normals, faces, transform, gripper in jobs:
+            key = (part.name, tuple(int(f) for f in faces))
+            keys.append(key)
+            if key not in self._memo and key not in todo:
+                todo[key] = (part, np.asarray(points, float), np.asarray(normals, float), faces, transform)
+        for key, (part, points, normals, faces, transform) in todo.items():
+            self._memo[key] = self._physics(part, points, normals, faces, transform)
+        if self._wants("sag"):
+            sags = self._sags({k: v for k, v in todo.items()})
+            for key, r in sags.items():
+                self._memo[key].update(r)
+        self.placements += len(todo)
+        outs = []
+        for key, (part, points, normals, faces, transform, gripper) in zip(keys, jobs):
+            out = dict(self._memo[key])
+            out["position_error_mm"] = position_error(np.asarray(gripper, float),
+                                                      np.asarray(points, float)).tolist()
+            outs.append(out)
         self.seconds += time.perf_counter() - t0
-        return out
+        return outs
 
-    def _physics(self, part, points, normals, faces, transform, key):
+    def _physics(self, part, points, normals, faces, transform):
         cfg, ph = self.cfg, self.cfg["physics"]
         if part.name not in self.props:
             self.props[part.name] = mass_properties(part, cfg)
@@ -407,13 +444,52 @@ class Evaluator:
                 "safety_factor": float(ph["clamp_force_n"]) / float(loads.max()) if held else 0.0,
                 "load_reason": None if held else "the clamps cannot hold the part in its friction cones",
             })
-        if self._wants("sag"):
-            plate = self.plate(part)
-            r = plate.sag(points, faces)
-            out.update({"sag_mm": r["sag_mm"], "sag_at": r["sag_at"], "sag_model": r["model"],
-                        "sag_flat": plate.flat, "sag_held_area_fraction": r["held_area_fraction"]})
-            self.deflections[key] = r["deflection"]
         return out
+
+    def _sags(self, todo):
+        """The sag of each new placement ``key -> (part, points, normals, faces, transform)``."""
+        if self.sag_model == "plate":
+            return {key: self._plate_sag(key, part, points, faces) for key, (part, points, _, faces, _) in todo.items()}
+        solves = {}
+        for key, (part, points, _, faces, transform) in todo.items():
+            sh = self.shell(part)                     # built here, once per part, before the pool
+            gravity = -np.asarray(transform, float)[:3, :3][2]    # the gripper's -z in part coordinates
+            solves[key] = (sh, points, faces, gravity)
+        out = {}
+        with ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
+            futures = {key: pool.submit(sh.sag, points, faces, gravity, self.workdir)
+                       for key, (sh, points, faces, gravity) in solves.items()}
+            for key, fut in futures.items():
+                out[key] = self._shell_result(key, solves[key][0], fut)
+        return out
+
+    def _plate_sag(self, key, part, points, faces):
+        plate = self.plate(part)
+        r = plate.sag(points, faces)
+        w = r["deflection"]
+        self.deflections[key] = {"points": plate.points, "w": w, "u": w[:, None] * plate.normal[None, :]}
+        return {"sag_mm": r["sag_mm"], "sag_at": r["sag_at"], "sag_model": r["model"], "sag_flat": plate.flat,
+                "sag_held_area_fraction": r["held_area_fraction"],
+                "sag_reason": None if r["sag_mm"] is not None else "no piece of the plate is held at three points "
+                                                                   "off one line"}
+
+    def _shell_result(self, key, sh, fut):
+        model = "CalculiX S6 shells on the part in 3D" + (", NLGEOM" if sh.nonlinear else ", linear")
+        try:
+            r = fut.result()
+        except shell.SolverError as e:
+            self.deflections[key] = {"points": np.empty((0, 3)), "w": np.empty(0), "u": np.empty((0, 3))}
+            return {"sag_mm": None, "sag_at": None, "sag_model": model, "sag_flat": None,
+                    "sag_held_area_fraction": None, "sag_reason": str(e)}
+        if r["held_area_fraction"] < 0.5:
+            model += (f"; the pads hold only {100 * r['held_area_fraction']:.0f} % of the part's area (pieces no "
+                      "pad holds are left out), so the value describes those pieces only")
+        u = r["displacement"]
+        self.deflections[key] = {"points": sh.nodes, "w": np.linalg.norm(u, axis=1), "u": u}
+        if self.keep_decks:
+            self.decks[key] = r["deck"]
+        return {"sag_mm": r["sag_mm"], "sag_at": r["sag_at"], "sag_model": model, "sag_flat": None,
+                "sag_held_area_fraction": r["held_area_fraction"], "sag_reason": None}
 
 
 def rank_value(placements, rank):

@@ -110,7 +110,7 @@ def clear(out, folders):
 
 
 def deflection_figure(part, pl, field, gi, path):
-    """The sag of one placement: the deflection at the plate's vertices over the part's
+    """The sag of one placement: the deflection at the sag model's nodes over the part's
     best-fit plane, the pads, and where the sag is largest."""
     plt = pyplot()
     o, axes, _ = best_fit_plane(part)

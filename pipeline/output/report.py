@@ -48,7 +48,8 @@ def physics_rows(g):
              "epsilon": pl["epsilon"] if not pl["epsilon_reason"] else f"0 ({pl['epsilon_reason']})",
              "largest clamp load (N)": max(pl["clamp_load_n"]) if pl["clamp_load_n"] else pl["load_reason"],
              "worst acceleration": pl["load_direction"], "safety factor": pl["safety_factor"],
-             "sag (mm)": pl["sag_mm"], "largest position error (mm)": max(pl["position_error_mm"]),
+             "sag (mm)": pl["sag_mm"] if pl["sag_mm"] is not None else pl.get("sag_reason"),
+             "largest position error (mm)": max(pl["position_error_mm"]),
              "sag model": pl["sag_model"]}
             for name, pl in g["placements"].items()]
 
@@ -77,8 +78,10 @@ PHYSICS_NOTE = ("<p>Physics (pipeline/design/physics.py): epsilon is the Ferrari
                 "the normal force its jaws press with to hold the part's weight plus physics.acceleration_g in "
                 "the worst axis direction of the gripper frame, the load distribution minimising the largest "
                 "(linear program); safety factor = physics.clamp_force_n / the largest load; sag is the "
-                "largest deflection under the part's own weight (Kirchhoff plate, Morley elements), each clamp "
-                "holding a pad of physics.pad_radius_mm; position error is each contact's distance after the "
+                "largest displacement under the part's own weight (the sag model column: CalculiX S6 shells on "
+                "the part in 3D, whose deck is fe/grasp-&lt;g&gt;/&lt;part&gt;.inp, or the Kirchhoff plate on the "
+                "part projected onto its best-fit plane), each clamp holding a pad of physics.pad_radius_mm; "
+                "position error is each contact's distance after the "
                 "best-fit rigid alignment of the part's contacts onto the gripper's.</p>")
 
 CHECK = """<script>
