@@ -6,6 +6,8 @@ import re
 import subprocess
 
 import numpy as np
+import pyarrow.parquet as pq
+import pytest
 
 from pipeline.output import viewer
 
@@ -30,6 +32,13 @@ def test_viewer_draws_the_parts_in_headless_chromium(plates_run, tmp_path):
     assert not re.search(r"CONSOLE.*(Error|Uncaught|Refused)", proc.stderr)
 
 
+def test_the_view_coloured_by_sag_draws_in_headless_chromium(plates_run, tmp_path):
+    url = (plates_run / "report.html").resolve().as_uri() + "#sag"
+    attrs, proc = _dump(chromium(), url, tmp_path / "profile")
+    assert attrs.get("viewer-sag") == "on" and int(attrs.get("viewer-frames", "0")) > 0, attrs
+    assert attrs["errors"] == "0" and "viewer-error" not in attrs
+
+
 def test_the_page_can_load_nothing_from_outside(plates_run):
     page = (plates_run / "report.html").read_text()
     assert "default-src 'none'" in page                  # the browser refuses any request
@@ -43,6 +52,7 @@ def test_the_view_holds_every_part_placed_in_the_gripper_frame(plates_run):
     page = (plates_run / "report.html").read_text()
     data = json.loads(re.search(r'<script type="application/json" id="viewer-data">(.*?)</script>', page,
                                 re.S).group(1).replace("<\\/", "</"))
+    field = pq.read_table(plates_run / "deflection.parquet").to_pydict()
     g, shown = doc["grasps"][0], data["grasps"][0]
     assert [p["name"] for p in shown["parts"]] == list(g["placements"])
     assert shown["contacts"] == g["contacts"]
@@ -54,6 +64,18 @@ def test_the_view_holds_every_part_placed_in_the_gripper_frame(plates_run):
         centroids = v[f[faces]].mean(axis=1)
         assert np.abs(centroids - np.array(g["contacts"])).max() < 0.01      # mm (float32)
         assert np.frombuffer(base64.b64decode(p["band"]), np.uint8).sum() > 0
+        # each vertex's sag is the shell's |u| at that vertex (a corner node of the deck)
+        sag = np.frombuffer(base64.b64decode(p["sag"]), np.float32)
+        mine = [i for i, (k, n) in enumerate(zip(field["grasp"], field["part"])) if k == 0 and n == p["name"]]
+        xyz = np.array([[field[c][i] for c in "xyz"] for i in mine])
+        w = np.array([abs(field["w"][i]) for i in mine])
+        t = np.array(g["placements"][p["name"]]["transform"])
+        part_v = (v - t[:3, 3]) @ t[:3, :3]                       # back to part coordinates
+        nearest = np.concatenate([np.linalg.norm(xyz[None] - part_v[k:k + 100, None], axis=2).argmin(axis=1)
+                                  for k in range(0, len(part_v), 100)])
+        assert np.linalg.norm(xyz[nearest] - part_v, axis=1).max() < 0.01   # mm: a node at every vertex
+        assert sag == pytest.approx(w[nearest], rel=1e-5, abs=1e-9)
+        assert sag.max() <= g["placements"][p["name"]]["sag_mm"] * (1 + 1e-6)
 
 
 def test_decimation_keeps_a_big_part_under_the_limit():

@@ -188,7 +188,7 @@ def write(out, loaded, result, doc, draw=True):
         for gi in range(len(doc["grasps"])):
             overlays.append(figure(out / "figures" / "overlay" / f"grasp-{gi}.png", f"overlay of grasp {gi}",
                                    figures.overlay_figure, doc, by_name, gi))
-        sections.append(viewer.section(doc, by_name, bands) + ("" if not draw else
+        sections.append(viewer.section(doc, by_name, bands, deflection) + ("" if not draw else
                         "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
                         + "".join(overlays) + "</section>"))
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [

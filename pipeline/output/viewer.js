@@ -22,6 +22,18 @@
     var camera = new THREE.PerspectiveCamera(40, w / h, size / 100, size * 20);
     var target = new THREE.Vector3(0, 0, 0), dist = size * 1.6, theta = 0.6, phi = 0.9;
     var toggles = document.getElementById("viewer-toggles-" + gi);
+    // the sag colours: a dark-blue, teal, yellow ramp over 0 .. the grasp's largest vertex sag
+    var RAMP = [[0.267, 0.005, 0.329], [0.128, 0.567, 0.551], [0.993, 0.906, 0.144]];
+    function ramp(t) {
+      var x = Math.min(1, Math.max(0, t)) * (RAMP.length - 1), i = Math.min(RAMP.length - 2, Math.floor(x)), f = x - i;
+      return [0, 1, 2].map(function (c) { return RAMP[i][c] + f * (RAMP[i + 1][c] - RAMP[i][c]); });
+    }
+    var sagMax = 0, coloured = [];
+    g.parts.forEach(function (p) {
+      if (!p.sag) return;
+      p.sagValues = decode(p.sag, Float32Array);
+      for (var i = 0; i < p.sagValues.length; i++) sagMax = Math.max(sagMax, p.sagValues[i]);
+    });
     g.parts.forEach(function (p) {
       var pos = decode(p.vertices, Float32Array), idx = decode(p.faces, Uint32Array), band = decode(p.band, Uint8Array);
       var geo = new THREE.BufferGeometry();
@@ -38,6 +50,14 @@
       }
       geo.setAttribute("position", new THREE.BufferAttribute(P, 3));
       geo.setAttribute("color", new THREE.BufferAttribute(C, 3));
+      if (p.sagValues) {
+        var S = new Float32Array(nf * 9);
+        for (var f2 = 0; f2 < nf * 3; f2++) {
+          var rgb = ramp(sagMax > 0 ? p.sagValues[idx[f2]] / sagMax : 0);
+          S[3 * f2] = rgb[0]; S[3 * f2 + 1] = rgb[1]; S[3 * f2 + 2] = rgb[2];
+        }
+        coloured.push({geo: geo, plain: C.slice(), sag: S});
+      }
       geo.computeVertexNormals();
       var mesh = new THREE.Mesh(geo, new THREE.MeshLambertMaterial({vertexColors: true, side: THREE.DoubleSide,
                                                                      transparent: true, opacity: 0.85}));
@@ -59,6 +79,23 @@
       label.style.color = p.colour;
       toggles.appendChild(label);
     });
+    if (coloured.length) {
+      var sagLabel = document.createElement("label"), sagBox = document.createElement("input");
+      // on at load with the page's address ending in #sag (report.html#sag)
+      sagBox.type = "checkbox"; sagBox.checked = window.location.hash === "#sag"; sagBox.className = "sag-toggle";
+      var paint = function () {
+        coloured.forEach(function (m) {
+          m.geo.getAttribute("color").array.set(sagBox.checked ? m.sag : m.plain);
+          m.geo.getAttribute("color").needsUpdate = true;
+        });
+      };
+      sagBox.onchange = function () { paint(); draw(); };
+      if (sagBox.checked) paint();
+      document.body.dataset.viewerSag = sagBox.checked ? "on" : "off";
+      sagLabel.appendChild(sagBox);
+      sagLabel.appendChild(document.createTextNode(" colour by sag (largest " + sagMax.toPrecision(3) + " mm) "));
+      toggles.appendChild(sagLabel);
+    }
     g.contacts.forEach(function (c, k) {
       var col = new THREE.Color(DATA.clamp_colours[k % DATA.clamp_colours.length]);
       var ball = new THREE.Mesh(new THREE.SphereGeometry(size * 0.012, 16, 12), new THREE.MeshLambertMaterial({color: col}));

@@ -4,7 +4,8 @@
   ``pipeline/output/vendor`` and inlined with its licence: no network, no other file), driven
   by ``viewer.js`` (this folder). Per grasp
   it shows every part it serves, placed in the gripper frame, as a shaded surface with
-  its boundary band in a stronger colour, and the clamps: a sphere at each contact, a
+  its boundary band in a stronger colour (or, with "colour by sag", coloured by each
+  vertex's sag from ``deflection.parquet``), and the clamps: a sphere at each contact, a
   rod along its axis, and per part its approach direction. Drag rotates, the wheel
   zooms, a right drag (or shift-drag) pans; a checkbox per part shows or hides it. After
   it has drawn a frame the page reads the pixels back and sets
@@ -57,9 +58,25 @@ def _b64(a, dtype):
     return base64.b64encode(np.ascontiguousarray(a, dtype=dtype).tobytes()).decode()
 
 
-def scene_data(doc, loaded, bands):
+def vertex_sag(vertices, field):
+    """The sag ``|w|`` (mm) at each of ``vertices (v, 3)`` (part coordinates): that of the
+    nearest node of one placement's sag field (``deflection.parquet`` rows: ``x, y, z,
+    w``; the shell's and the plate's nodes include the part's vertices).
+
+    Returns
+    -------
+    (v,) float64
+    """
+    from scipy.spatial import cKDTree
+
+    nodes = np.c_[field["x"], field["y"], field["z"]]
+    return np.abs(np.asarray(field["w"], float))[cKDTree(nodes).query(vertices)[1]]
+
+
+def scene_data(doc, loaded, bands, deflection=None):
     """The view's data (JSON-ready): per grasp its parts (placed vertices, faces, band
-    flags per face, colour) and clamps (contact, axis, per part approach)."""
+    flags per face, colour, and with ``deflection`` (``deflection.parquet``'s columns) the
+    sag at each vertex, :func:`vertex_sag`) and clamps (contact, axis, per part approach)."""
     grasps, decimated = [], {}
     for gi, g in enumerate(doc["grasps"]):
         parts = []
@@ -78,18 +95,22 @@ def scene_data(doc, loaded, bands):
                           "vertices": _b64(placed, np.float32), "faces": _b64(f, np.uint32),
                           "band": _b64(band, np.uint8),
                           "approach": pl["approach"]})
+            if deflection is not None:
+                mine = (deflection["grasp"] == gi) & (deflection["part"] == name)
+                if mine.any():
+                    parts[-1]["sag"] = _b64(vertex_sag(v, {c: deflection[c][mine] for c in "xyzw"}), np.float32)
         grasps.append({"parts": parts, "contacts": g["contacts"], "axes": g["axes"],
                        "size": float(max(np.ptp(np.frombuffer(base64.b64decode(p["vertices"]), np.float32)
                                                 .reshape(-1, 3), axis=0).max() for p in parts))})
     return {"grasps": grasps, "clamp_colours": CLAMP_COLOURS}, decimated
 
 
-def section(doc, loaded, bands):
+def section(doc, loaded, bands, deflection=None):
     """The report's 3D section (HTML, with the vendored three.js inlined), or "" when the
     design has no grasp."""
     if not doc["grasps"]:
         return ""
-    data, decimated = scene_data(doc, loaded, bands)
+    data, decimated = scene_data(doc, loaded, bands, deflection)
     three = THREE.read_text()
     licence = (VENDOR / "three-LICENSE").read_text().replace("*/", "* /")
     boxes = "".join(f'<h3>Grasp {gi}: {", ".join(html.escape(p) for p in g["parts"])}</h3>'
@@ -101,7 +122,8 @@ def section(doc, loaded, bands):
     return ("<section><h2>The design in 3D (gripper frame, mm)</h2><p>Every part a grasp serves, placed in "
             "the gripper frame (its boundary band darker); each clamp a sphere at its contact and an arrow along "
             "its axis; per part an arrow in its colour for the approach direction. Drag to rotate, wheel to "
-            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part.{note}</p>" + boxes
+            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part, and &ldquo;colour by sag&rdquo; colours "
+            f"each part by its sag (dark: none, yellow: the grasp's largest).{note}</p>" + boxes
             + f'<script type="application/json" id="viewer-data">{payload}</script>'
             + f"<script>/* three.js 0.147.0 (npm package three), MIT licence:\n{licence}\n*/\n{three}</script>"
             + f"<script>{SCRIPT.read_text()}</script></section>")
