@@ -257,7 +257,7 @@ def test_each_placements_deck_reruns_to_its_sag(plates_run, tmp_path):
             deck = plates_run / "fe" / f"grasp-{gi}" / f"{store.part_name(name)}.inp"
             (tmp_path / "again.inp").write_text(deck.read_text())
             subprocess.run([exe, "-i", "again"], cwd=tmp_path, check=True, capture_output=True)
-            u = shell._last_displacements((tmp_path / "again.dat").read_text())[:, 1:]
+            u = shell.last_displacements((tmp_path / "again.dat").read_text())[:, 1:]
             assert np.linalg.norm(u, axis=1).max() == pytest.approx(pl["sag_mm"], rel=1e-9)
             mine = [i for i, (p, k) in enumerate(zip(field["part"], field["grasp"])) if p == name and k == gi]
             uvw = np.array([[field[c][i] for c in ("ux", "uy", "uz")] for i in mine])

@@ -377,8 +377,8 @@ class Evaluator:
         if self.sag_model == "shell" and shell.solver() is None and self._wants("sag"):
             self.sag_model = "plate"
             self.notes.append(f"ccx is not installed (Debian package {shell.PACKAGE}): the sag is the plate's "
-                              "(physics.sag_model = \"shell\" needs CalculiX; `make venv` installs it where "
-                              "apt-get can)")
+                              "(physics.sag_model = \"shell\" needs CalculiX; `make run` and `make test` "
+                              "install it where apt-get can)")
 
     def plate(self, part):
         if part.name not in self.plates:

@@ -202,8 +202,9 @@ class Shell:
             lines.append("PADS, 1, 6")
         if len(pinned_n):
             lines.append("PINS, 1, 3")
-        lines += ["*MATERIAL, NAME=SHEET", "*ELASTIC", f"{self.youngs_mpa:.12g}, {self.poisson:.12g}", "*DENSITY",
-                  f"{self.density * scale:.12g}", "*SHELL SECTION, ELSET=EALL, MATERIAL=SHEET", f"{self.thickness:.12g}",
+        lines += ["*MATERIAL, NAME=SHEET", "*ELASTIC", f"{self.youngs_mpa:.12g}, {self.poisson:.12g}",
+                  "*DENSITY", f"{self.density * scale:.12g}",
+                  "*SHELL SECTION, ELSET=EALL, MATERIAL=SHEET", f"{self.thickness:.12g}",
                   "*STEP, NLGEOM" if self.nonlinear else "*STEP", "*STATIC"]
         if self.nonlinear:
             lines.append("1.0, 1.0")
@@ -239,7 +240,7 @@ class Shell:
             if errors or run.returncode != 0 or not dat.exists():
                 why = errors[0] if errors else f"exit status {run.returncode}"
                 raise SolverError(f"ccx failed: {why}")
-            values = _last_displacements(dat.read_text())
+            values = last_displacements(dat.read_text())
         if values is None or len(values) != len(model["nodes"]):
             raise SolverError("ccx wrote no displacement for every node (the solve did not converge)")
         u[model["nodes"][values[:, 0].astype(np.int64) - 1]] = values[:, 1:]
@@ -265,7 +266,7 @@ class Shell:
                 "held_area_fraction": model["held_area_fraction"], "deck": text}
 
 
-def _last_displacements(text):
+def last_displacements(text):
     """The last displacement block of a ccx ``.dat`` file: ``(m, 4)`` rows of node, ux,
     uy, uz, or None."""
     blocks = text.split(" displacements (vx,vy,vz)")

@@ -122,8 +122,8 @@ def section(doc, loaded, bands, deflection=None):
     return ("<section><h2>The design in 3D (gripper frame, mm)</h2><p>Every part a grasp serves, placed in "
             "the gripper frame (its boundary band darker); each clamp a sphere at its contact and an arrow along "
             "its axis; per part an arrow in its colour for the approach direction. Drag to rotate, wheel to "
-            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part, and &ldquo;colour by sag&rdquo; colours "
-            f"each part by its sag (dark: none, yellow: the grasp's largest).{note}</p>" + boxes
+            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part, and &ldquo;colour by "
+            f"sag&rdquo; colours each part by its sag (dark: none, yellow: the grasp's largest).{note}</p>" + boxes
             + f'<script type="application/json" id="viewer-data">{payload}</script>'
             + f"<script>/* three.js 0.147.0 (npm package three), MIT licence:\n{licence}\n*/\n{three}</script>"
             + f"<script>{SCRIPT.read_text()}</script></section>")
