@@ -11,8 +11,8 @@ doors4 (default config) with ``cover.rank`` = q, epsilon, sag and load and repor
 cover and join seconds and the chosen grasp's worst-part values. ``shell`` runs each
 family once (default: the shell sag) and reports the design stage's physics seconds,
 each placement's shell sag against the plate's on the same placement, and the
-refinement check: the shell sag again on the part with every triangle split into four
-(the contact is the middle child's centroid, the parent's own), and the change. Results
+refinement check: the shell sag again with ``physics.shell_refine = 1`` (every triangle
+split into four, the contact on the middle child), and the change. Results
 go to ``bench/out/physics.json``.
 """
 import argparse
@@ -70,14 +70,21 @@ def _placements(doc):
     return rows
 
 
-def design(repeat, only=None):
-    out = {}
-    for label, (parts, config, sets) in FAMILIES.items():
+def _families(only):
+    """``(label, (parts, config, sets))`` of :data:`FAMILIES`, those of ``only`` when given,
+    each whose parts folder is here."""
+    for label, family in FAMILIES.items():
         if only and label not in only:
             continue
-        if not parts.is_dir():
-            print(f"{label}: {parts} is absent, skipped", flush=True)
+        if not family[0].is_dir():
+            print(f"{label}: {family[0]} is absent, skipped", flush=True)
             continue
+        yield label, family
+
+
+def design(repeat, only=None):
+    out = {}
+    for label, (parts, config, sets) in _families(only):
         runs = []
         with tempfile.TemporaryDirectory() as tmp:
             for i in range(repeat):
@@ -130,15 +137,6 @@ def rank(repeat):
     return out
 
 
-def refined(part):
-    """``part`` with every triangle split into four (:func:`pipeline.core.geometry.subdivide`)."""
-    from pipeline.core.geometry import subdivide
-    from pipeline.mesh.parts import Part
-
-    v, f = subdivide(part.vertices, part.faces)
-    return Part(part.name, part.path, part.sha256, v, f, part.units, thickness_mm=part.thickness_mm)
-
-
 def shell(only=None):
     from pipeline.core import config
     from pipeline.design import physics
@@ -146,12 +144,7 @@ def shell(only=None):
     from pipeline.mesh import parts as parts_mod
 
     out = {}
-    for label, (parts, cfg_path, sets) in FAMILIES.items():
-        if only and label not in only:
-            continue
-        if not parts.is_dir():
-            print(f"{label}: {parts} is absent, skipped", flush=True)
-            continue
+    for label, (parts, cfg_path, sets) in _families(only):
         with tempfile.TemporaryDirectory() as tmp:
             r = _run(parts, cfg_path, sets, Path(tmp) / "r")
         if r["rc"]:
@@ -159,6 +152,7 @@ def shell(only=None):
             out[f"{label} shell"] = {"failed": r.get("error")}
             continue
         cfg = config.load(ROOT / cfg_path, sets)
+        fine_cfg = config.load(ROOT / cfg_path, sets + ["physics.shell_refine=1"])
         files = {p.stem: p for p in parts_mod.discover(parts)}
         rows = []
         for gi, g in enumerate(r["doc"]["grasps"]):
@@ -168,10 +162,9 @@ def shell(only=None):
                 pts, faces = np.array(pl["points"]), np.array(pl["faces"])
                 plate = physics.Plate(part, cfg).sag(pts, faces)["sag_mm"]
                 gravity = -np.array(pl["transform"])[2, :3]
-                fine = refined(part)
                 t = time.perf_counter()
                 try:
-                    again = shells.Shell(fine, cfg, thick).sag(pts, 4 * faces + 3, gravity, timeout=600)["sag_mm"]
+                    again = shells.Shell(part, fine_cfg, thick).sag(pts, faces, gravity, timeout=600)["sag_mm"]
                 except shells.SolverError as e:
                     again = None
                     print(f"    {name}: the refined solve failed: {e}", flush=True)

@@ -37,17 +37,27 @@ def disc(radius=200.0, rings=12, sectors=48):
     return _part(v, f, "disc")
 
 
-def square(nx, a=1000.0):
-    """A flat a x a square in the xy plane, an nx x nx grid of cells split alternately."""
-    x = np.linspace(0, a, nx + 1)
-    xx, yy = np.meshgrid(x, x, indexing="ij")
-    v = np.c_[xx.ravel(), yy.ravel(), np.zeros(xx.size)]
+def grid(lx, ly, nx, ny, radius=None, name="sheet"):
+    """An lx x ly sheet in the xy plane, nx x ny cells split alternately; rolled about the
+    y axis onto a cylinder of ``radius`` (through the line x = lx / 2) when given."""
+    x, y = np.meshgrid(np.linspace(0, lx, nx + 1), np.linspace(0, ly, ny + 1), indexing="ij")
+    x, y = x.ravel(), y.ravel()
+    if radius is None:
+        v = np.c_[x, y, np.zeros_like(x)]
+    else:
+        t = (x - lx / 2) / radius
+        v = np.c_[radius * np.sin(t), y, radius * np.cos(t) - radius]
     f = []
     for i in range(nx):
-        for j in range(nx):
-            a0, b, c, d = i * (nx + 1) + j, (i + 1) * (nx + 1) + j, (i + 1) * (nx + 1) + j + 1, i * (nx + 1) + j + 1
+        for j in range(ny):
+            a0, b, c, d = i * (ny + 1) + j, (i + 1) * (ny + 1) + j, (i + 1) * (ny + 1) + j + 1, i * (ny + 1) + j + 1
             f += [(a0, b, c), (a0, c, d)] if (i + j) % 2 else [(a0, b, d), (b, c, d)]
-    return _part(v, f, "square")
+    return _part(v, f, name)
+
+
+def square(nx, a=1000.0):
+    """A flat a x a square in the xy plane, an nx x nx grid of cells split alternately."""
+    return grid(a, a, nx, nx, name="square")
 
 
 def equilateral(r, z=0.0):

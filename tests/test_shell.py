@@ -8,7 +8,7 @@ from pipeline.core import config
 from pipeline.design import physics, shell
 
 from helpers import ccx
-from test_physics import _part, _two_squares_touching_at_a_corner, square
+from test_physics import _part, _two_squares_touching_at_a_corner, grid, square
 
 CFG = config.load()
 E, NU, RHO_G = 210000.0, 0.3, 7.85e-9 * shell.G_MM        # MPa, -, N/mm^3 (steel, the defaults)
@@ -17,24 +17,6 @@ E, NU, RHO_G = 210000.0, 0.3, 7.85e-9 * shell.G_MM        # MPa, -, N/mm^3 (stee
 @pytest.fixture(autouse=True)
 def _solver():
     ccx()
-
-
-def grid(lx, ly, nx, ny, radius=None):
-    """An lx x ly sheet, nx x ny cells split alternately; rolled about the y axis onto a
-    cylinder of ``radius`` (through the origin's line x = lx / 2) when given."""
-    x, y = np.meshgrid(np.linspace(0, lx, nx + 1), np.linspace(0, ly, ny + 1), indexing="ij")
-    x, y = x.ravel(), y.ravel()
-    if radius is None:
-        v = np.c_[x, y, np.zeros_like(x)]
-    else:
-        a = (x - lx / 2) / radius
-        v = np.c_[radius * np.sin(a), y, radius * np.cos(a) - radius]
-    f = []
-    for i in range(nx):
-        for j in range(ny):
-            a0, b, c, d = i * (ny + 1) + j, (i + 1) * (ny + 1) + j, (i + 1) * (ny + 1) + j + 1, i * (ny + 1) + j + 1
-            f += [(a0, b, c), (a0, c, d)] if (i + j) % 2 else [(a0, b, d), (b, c, d)]
-    return _part(v, f, "sheet")
 
 
 def _solve(sh, fixed=(), pinned=(), load_factor=1.0):

@@ -55,25 +55,39 @@ def edges(faces):
     return edge_id.reshape(-1, 3), count
 
 
+def edge_midpoints(vertices, faces):
+    """One new vertex at the midpoint of every edge.
+
+    Returns
+    -------
+    midpoints : (e, 3) float64
+        In :func:`edges` order.
+    edge_id : (f, 3) int64
+        The edge of each triangle side (side k joins corners k and k+1), :func:`edges`'.
+    """
+    edge_id, _ = edges(faces)
+    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
+    ends = side_pairs(faces).reshape(-1, 2)[first]
+    return 0.5 * (vertices[ends[:, 0]] + vertices[ends[:, 1]]), edge_id
+
+
 def subdivide(vertices, faces):
     """Every triangle split into four at its edge midpoints.
 
     Returns
     -------
     vertices : (v + e, 3) float64
-        The vertices, then one midpoint per edge (in :func:`edges` order).
+        The vertices, then one midpoint per edge (:func:`edge_midpoints`).
     faces : (4 f, 3) int64
         Triangle ``k``'s children are ``4 k .. 4 k + 3``, wound as ``k``; the last is the
         middle one, whose centroid is ``k``'s.
     """
-    edge_id, _ = edges(faces)
-    first = np.unique(edge_id.reshape(-1), return_index=True)[1]
-    ends = side_pairs(faces).reshape(-1, 2)[first]
+    midpoints, edge_id = edge_midpoints(vertices, faces)
     mid = len(vertices) + edge_id                 # the midpoint of side k (corners k, k + 1)
     a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
     ab, bc, ca = mid[:, 0], mid[:, 1], mid[:, 2]
     kids = np.stack([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]], axis=1)
-    return np.vstack([vertices, 0.5 * (vertices[ends[:, 0]] + vertices[ends[:, 1]])]), kids.reshape(-1, 3)
+    return np.vstack([vertices, midpoints]), kids.reshape(-1, 3)
 
 
 def boundary_edges(faces):

@@ -359,7 +359,7 @@ class Evaluator:
     ``evaluate(part, points, normals, faces, transform, gripper)`` gives one placement's
     values (the part's labelled contacts in part coordinates, ``transform`` part ->
     gripper, ``gripper`` the gripper's contacts); :meth:`evaluate_many` gives several, the
-    shell solves in parallel on ``workers`` processes. ``only`` (``epsilon``, ``load`` or
+    shell solves in parallel, ``workers`` ccx processes at a time. ``only`` (``epsilon``, ``load`` or
     ``sag``: what a rank compares) computes that value alone. ``seconds`` is the time spent
     in it, ``placements`` the number computed (a placement met again is not recomputed),
     ``deflections[(part, faces)]`` the sag field (``points (m, 3)``, ``w (m,)`` and
@@ -411,8 +411,7 @@ class Evaluator:
         for key, (part, points, normals, faces, transform) in todo.items():
             self._memo[key] = self._physics(part, points, normals, faces, transform)
         if self._wants("sag"):
-            sags = self._sags({k: v for k, v in todo.items()})
-            for key, r in sags.items():
+            for key, r in self._sags(todo).items():
                 self._memo[key].update(r)
         self.placements += len(todo)
         outs = []

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..core.geometry import edges, face_geometry, side_pairs, subdivide
+from ..core.geometry import edge_midpoints, edges, face_geometry, side_pairs, subdivide
 
 CCX = "ccx"
 PACKAGE = "calculix-ccx"
@@ -127,12 +127,10 @@ class Shell:
         used, inv = np.unique(faces[keep], return_inverse=True)
         corners = inv.reshape(-1, 3)
         corners = oriented(corners)
-        edge_id, _ = edges(corners)
-        n_edges = int(edge_id.max()) + 1 if len(edge_id) else 0
-        first = np.unique(edge_id.reshape(-1), return_index=True)[1]
-        ends = side_pairs(corners).reshape(-1, 2)[first]
         v = vertices[used]
-        self.nodes = np.vstack([v, 0.5 * (v[ends[:, 0]] + v[ends[:, 1]])])
+        midpoints, edge_id = edge_midpoints(v, corners)
+        n_edges = len(midpoints)
+        self.nodes = np.vstack([v, midpoints])
         self.elements = np.hstack([corners, len(v) + edge_id])
         self.element_area = areas[keep]
         # pieces through shared edges (a shared vertex alone is a hinge: two pieces)
