@@ -8,11 +8,12 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from pipeline import run
-from pipeline.core import config
+from pipeline.core import config, sql
 
 ROOT = run.Path(__file__).resolve().parent.parent
 FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false"]
@@ -115,3 +116,18 @@ def test_join_past_its_memory_limit_is_a_clear_error(example_family, reference, 
     _, err = again.communicate(timeout=600)
     assert again.returncode == 0, err
     assert _design(out) == reference
+
+
+def _duckdb_limit_gib(con):
+    value, unit = con.execute("select current_setting('memory_limit')").fetchone()[0].split()
+    return float(value) * {"KiB": 2**-20, "MiB": 2**-10, "GiB": 1.0, "TiB": 2**10}[unit]
+
+
+def test_the_join_memory_budget_leaves_out_what_the_process_holds():
+    ballast = np.ones(2**28 // 8)              # 256 MiB held before the join connects
+    held = sql.resident_gib()
+    assert held > 0.25
+    con = sql.connect(memory_gib=held + 2.0)
+    assert 1.85 <= _duckdb_limit_gib(con) <= 2.0      # DuckDB shows one decimal
+    assert sql.duckdb_limit_gib(4.0, 3.9) == 1.0      # never below a quarter of the budget
+    del ballast

@@ -89,8 +89,9 @@ SCHEMA = (
                 "full": "every candidate's best match, for ad-hoc SQL"}),
     _k("matches.bins_per_range", 4, "int", "side bins per tolerance range: finer groups, more sub-cells per group",
        "candidates matches", lo=2, hi=16),
-    _k("matches.memory_gib", 4.0, "float", "DuckDB's memory limit; past it the join spills to `<run>/.spill`, and "
-       "when that is not enough the run stops with exit 6", "matches", lo=0, lo_open=True),
+    _k("matches.memory_gib", 4.0, "float", "the join's memory budget: DuckDB may use what the process does not "
+       "already hold (at least a quarter of it); past it the join spills to `<run>/.spill`, and when that is not "
+       "enough the run stops with exit 6", "matches", lo=0, lo_open=True),
     _k("matches.position_tolerance_mm", 0.0, "float", "when > 0: every contact within this of its partner after "
        "the best rigid alignment (Kabsch), enforced exactly by the join (0: off)", "matches", lo=0),
     _k("descent.enabled", True, "bool", "search below the window when it holds no common grasp "

@@ -5,6 +5,7 @@ Each file but a macro file is one ``select`` and creates the table it is named a
 ``sql/match/09_todo.sql`` creates table ``todo`` (:func:`materialise`; the number gives the
 order the steps run in), ``sql/cover/02_cover.sql`` table ``cover``.
 """
+import os
 import re
 from pathlib import Path
 
@@ -34,6 +35,23 @@ def script(con, name):
             con.execute(body).fetchall()
 
 
+def resident_gib():
+    """What this process holds in memory now (its resident set), GiB; 0.0 where
+    ``/proc/self/statm`` cannot be read."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**30
+
+
+def duckdb_limit_gib(memory_gib, held_gib):
+    """DuckDB's memory limit for a process that holds ``held_gib`` and may use
+    ``memory_gib`` in all: the rest, and at least a quarter of ``memory_gib`` (so a join
+    still runs, and spills, in a process that already holds nearly all of it)."""
+    return max(float(memory_gib) - float(held_gib), float(memory_gib) / 4)
+
+
 def connect(threads=None, memory_gib=None, spill_dir=None):
     """An in-memory DuckDB connection.
 
@@ -41,7 +59,9 @@ def connect(threads=None, memory_gib=None, spill_dir=None):
     ----------
     threads : int, optional
     memory_gib : float, optional
-        DuckDB's memory limit; past it, joins and sorts spill to ``spill_dir``.
+        The process's memory budget (``matches.memory_gib``): DuckDB's limit is what the
+        process does not hold yet (:func:`duckdb_limit_gib`); past it, joins and sorts
+        spill to ``spill_dir``.
     spill_dir : path, optional
         Where DuckDB spills (default: its own choice, ``.tmp`` in the working folder).
     """
@@ -50,7 +70,8 @@ def connect(threads=None, memory_gib=None, spill_dir=None):
         con.execute(f"set threads = {int(threads)}")
     con.execute("set preserve_insertion_order = false")
     if memory_gib:
-        con.execute(f"set memory_limit = '{int(float(memory_gib) * 1024)}MiB'")
+        limit = duckdb_limit_gib(memory_gib, resident_gib())
+        con.execute(f"set memory_limit = '{max(1, int(limit * 1024))}MiB'")
     if spill_dir:
         Path(spill_dir).mkdir(parents=True, exist_ok=True)
         con.execute("set temp_directory = $1", [str(spill_dir)])
