@@ -50,7 +50,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .core import config, sql, store
+from .core import config, generations, sql, store
 from .core.errors import InputError, MemoryLimitError
 from .core.spread import Serial
 from .design import cover, export, gripper, physics, rank
@@ -504,10 +504,10 @@ def run(parts_dir, out, cfg, log=print, cluster=None):
 
 
 def _run(parts_dir, files, out, cfg, log, cluster=None):
-    """Run or read back every stage of :data:`STAGES` in order; return the run summary."""
-    manifest = store.Manifest(out)
+    """Run or read back every stage of :data:`STAGES` in order, into a new generation of
+    run folder ``out`` (:mod:`pipeline.core.generations`) that becomes the current one when
+    complete; return the run summary."""
     ctx = Context(Path(parts_dir), files, out, cfg, log)
-    ctx.cluster = cluster.for_run(log, out / ".spill") if cluster is not None else None
     ctx.shas = [parts.file_sha256(f) for f in files]
     for i, sha in enumerate(ctx.shas):
         if sha in ctx.shas[:i]:
@@ -519,11 +519,34 @@ def _run(parts_dir, files, out, cfg, log, cluster=None):
     for stage in STAGES:
         keys[stage.name] = stage_key(stage, ctx, keys)
     k_family = keys[STAGES[-1].name]
-    if manifest.done("complete", k_family) and (out / "run.json").exists() and (out / "design.json").exists():
-        result = json.loads((out / "run.json").read_text())
+    now = generations.current(out) or (out if (out / "manifest.json").is_file() else None)
+    if now is not None and store.Manifest(now).done("complete", k_family) and (now / "run.json").exists() \
+            and (now / "design.json").exists():
+        result = json.loads((now / "run.json").read_text())
         result["unchanged"] = True
+        generations.tidy(out)
         log(f"run: nothing changed in {parts_dir} since the last complete run; read back")
         return result
+    resumed = generations.building(out) is not None
+    gen = generations.begin(out)
+    written = []
+    try:
+        result = _stages(ctx, gen, keys, written, cluster)
+    except BaseException:
+        if not written and not resumed:   # refused before any write: a copy of the current one, or empty
+            generations.discard(out, gen)
+        raise
+    generations.commit(out, gen)
+    return result
+
+
+def _stages(ctx, gen, keys, written, cluster):
+    """The stage loop of :func:`_run` in generation folder ``gen``; ``written`` gets each
+    stage that began to write."""
+    ctx.out, log = gen, ctx.log
+    ctx.cluster = cluster.for_run(log, gen / ".spill") if cluster is not None else None
+    manifest = store.Manifest(gen)
+    k_family = keys[STAGES[-1].name]
     rerun = False           # once a stage runs, every later stage runs too
     try:
         for stage in STAGES:
@@ -539,7 +562,11 @@ def _run(parts_dir, files, out, cfg, log, cluster=None):
                 # a stage forgets its record, and the later ones', just before it writes
                 # (bad input is refused before that, leaving the run folder untouched)
                 later = [s.name for s in STAGES[STAGES.index(stage):]] + ["complete"]
-                ctx.before_writing = lambda later=later: manifest.forget_from(later)
+
+                def before_writing(later=later, name=stage.name):
+                    written.append(name)
+                    manifest.forget_from(later)
+                ctx.before_writing = before_writing
                 record = stage.run(ctx)
                 manifest.record(stage.name, keys[stage.name], **record)
             ctx.seconds[stage.name] = time.perf_counter() - t
@@ -548,7 +575,7 @@ def _run(parts_dir, files, out, cfg, log, cluster=None):
     finally:
         ctx.close()
     ctx.seconds["total"] = time.perf_counter() - ctx.t_all
-    result = json.loads((out / "run.json").read_text()) if not rerun else _result_after(ctx)
+    result = json.loads((gen / "run.json").read_text()) if not rerun else _result_after(ctx)
     manifest.record("complete", k_family)
     result["unchanged"] = False
     return result

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import run
-from pipeline.core import config, sql
+from pipeline.core import config, generations, sql
 
 ROOT = run.Path(__file__).resolve().parent.parent
 FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false"]
@@ -93,7 +93,9 @@ def test_disk_full_keeps_what_is_complete(example_family, reference, tmp_path):
     assert not list(out.rglob("*.tmp")), "no temporary file is left behind"
     for f in out.rglob("*.parquet"):
         pq.read_metadata(f)
-    stages = json.loads((out / "manifest.json").read_text())["stages"]
+    # readers see no run; what is complete is kept in the generation being built
+    assert generations.current(out) is None
+    stages = json.loads((generations.building(out) / "manifest.json").read_text())["stages"]
     assert "matches" not in stages and "complete" not in stages
     again = _cli(example_family, "--out", out, "--quiet", *FAST)
     _, err = again.communicate(timeout=600)
@@ -109,7 +111,8 @@ def test_join_past_its_memory_limit_is_a_clear_error(example_family, reference, 
     assert proc.returncode == 6, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "matches" in err and "matches.memory_gib = 0.002" in err and "rerun continues" in err
-    stages = json.loads((out / "manifest.json").read_text())["stages"]
+    assert generations.current(out) is None
+    stages = json.loads((generations.building(out) / "manifest.json").read_text())["stages"]
     assert "candidates" in stages and "matches" not in stages
     assert not (out / ".spill").exists()
     again = _cli(example_family, "--out", out, "--quiet", *FAST)

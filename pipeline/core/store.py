@@ -199,6 +199,9 @@ def check_run(folder):
     the parts stage has finished), else an :class:`~pipeline.core.errors.InputError` naming it."""
     folder = Path(folder)
     if not (folder / "manifest.json").exists() or not (folder / "parts.parquet").exists():
+        if (folder / "building").is_symlink():
+            raise InputError(f"{folder}: no run has completed in this run folder yet (one is being written, or was "
+                             "stopped: `smcog run` on it again finishes it)")
         raise InputError(f"{folder}: not a run folder (no manifest.json and parts.parquet); give the --out of a run")
     return folder
 

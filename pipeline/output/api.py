@@ -7,13 +7,16 @@
 Each frame is ``polars.scan_parquet`` over the table's Parquet files
 (:func:`pipeline.core.store.table_files`: a file, or one per part): the same data as the SQL
 session's views (:mod:`pipeline.output.session`), named as they are, read lazily,
-nothing written. ``r.summary`` is ``run.json``. A folder that is no run, or a run that
+nothing written, all of one generation of the run folder (a rerun that completes meanwhile
+changes nothing it reads; ``with open_run(...) as r:`` releases it at the end).
+``r.summary`` is ``run.json``. A folder that is no run, or a run that
 has not written a table yet, is an :class:`~pipeline.core.errors.InputError` naming the
 folder and the missing stage.
 """
 import json
+from pathlib import Path
 
-from ..core import store
+from ..core import generations, store
 from ..core.errors import InputError
 
 # table -> (its path in the run folder, the stage that writes it); the SQL views too
@@ -34,21 +37,41 @@ TABLES = {
 
 
 class Run:
-    """A run folder's tables as polars LazyFrames (attributes named as :data:`TABLES`)."""
+    """A run folder's tables as polars LazyFrames (attributes named as :data:`TABLES`), all
+    of one generation: the one current when it opened, held until :meth:`close` (or the
+    end of a ``with`` block), whatever a rerun writes meanwhile
+    (:mod:`pipeline.core.generations`). ``folder`` is the run folder."""
 
     def __init__(self, folder):
-        self.folder = store.check_run(folder)
+        self.folder = Path(folder)
+        self._snapshot = generations.snapshot(folder)
+        try:
+            self.path = store.check_run(self._snapshot.path)
+        except BaseException:
+            self._snapshot.close()
+            raise
+
+    def close(self):
+        """Release the generation (a rerun may then remove it); frames not yet collected
+        must not be read after this."""
+        self._snapshot.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
     def __dir__(self):
         return sorted(set(super().__dir__()) | set(TABLES) | {"summary"})
 
     def __getattr__(self, name):
-        if name not in TABLES:
+        if name.startswith("_") or name not in TABLES:
             raise AttributeError(f"{type(self).__name__} has no table {name!r}; tables: {', '.join(TABLES)}")
         import polars as pl
 
         rel, stage = TABLES[name]
-        files = store.table_files(self.folder, rel)
+        files = store.table_files(self.path, rel)
         if not files:
             raise InputError(f"{self.folder}: the run is incomplete: stage {stage} has not written {rel}; "
                              "run `smcog run` on it again to finish")
@@ -57,7 +80,7 @@ class Run:
     @property
     def summary(self):
         """``run.json``: the run's counts, seconds and physics."""
-        path = self.folder / "run.json"
+        path = self.path / "run.json"
         if not path.exists():
             raise InputError(f"{self.folder}: the run is incomplete: stage report has not written run.json; "
                              "run `smcog run` on it again to finish")

@@ -8,15 +8,19 @@ histogram), ``windows`` (the window of each part), ``candidates``, ``features``,
 run wrote it. When standard input is a terminal it is an interactive prompt; otherwise it
 runs the SQL it reads there and prints each result, so it can be scripted.
 
+The session reads one generation of the run folder, the one current when it opened,
+whatever a rerun writes meanwhile.
+
 Read-only in two ways: only ``select``/``explain`` statements run (``create``,
 ``copy``, ``attach``, ``set``... are refused with a message), and DuckDB itself may read
 only files inside the run folder and its configuration is locked.
 """
 import sys
+import weakref
 
 import duckdb
 
-from ..core import store
+from ..core import generations, store
 from .api import TABLES
 
 VIEWS = tuple(TABLES)     # the views of a complete run: the API's tables, by the same names
@@ -24,10 +28,18 @@ ALLOWED = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
 
 
 def connect(run_dir):
-    """The session's connection and its views; raises :class:`InputError` when ``run_dir``
-    is no run."""
-    run_dir = store.check_run(run_dir).resolve()
+    """The session's connection and its views over the run folder's current generation,
+    resolved once and held while the connection lives (a rerun that completes meanwhile
+    does not change what it reads: :mod:`pipeline.core.generations`); raises
+    :class:`InputError` when ``run_dir`` is no run."""
+    snap = generations.snapshot(run_dir)
+    try:
+        run_dir = store.check_run(snap.path).resolve()
+    except BaseException:
+        snap.close()
+        raise
     con = duckdb.connect()
+    weakref.finalize(con, snap.close)
     found = []
     for name, (rel, _) in TABLES.items():
         files = store.table_files(run_dir, rel)
