@@ -14,7 +14,7 @@ import pytest
 import trimesh
 
 from pipeline import open_run, run
-from pipeline.core import config, sql, store
+from pipeline.core import config, generations, sql, store
 from pipeline.join import matches
 from pipeline.mesh import examples
 from pipeline.search import cells, triples
@@ -265,7 +265,8 @@ def test_a_descent_killed_mid_level_is_picked_up(descended, flange_family, tmp_p
             "--config", str(ROOT / "configs" / "default.toml")] + [a for b in BASE for a in ("--set", b)]
     killed = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert killed.returncode == -9
-    assert list(out.glob("descent/candidates/*/level-1.parquet"))
+    # the killed run's level files are in the generation it was building
+    assert list(generations.building(out).glob("descent/candidates/*/level-1.parquet"))
     again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     got = json.loads((out / "run.json").read_text())

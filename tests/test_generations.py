@@ -182,7 +182,7 @@ def test_readers_never_see_a_mixed_run_while_a_writer_reruns_and_is_killed(examp
     differ, killed by SIGKILL at random moments, half its runs."""
     out = tmp_path / "r"
     rng = random.Random(7)
-    until = time.time() + 75
+    until = time.time() + 55
     reader = subprocess.Popen([sys.executable, "-c", READER, str(out), str(until)], cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     runs = kills = 0

@@ -15,6 +15,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.core import generations
 from pipeline.mesh import examples
 from local_cluster import LocalCluster, free_port
 
@@ -131,8 +132,14 @@ def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp
     assert local.wait(timeout=RUN_TIMEOUT_S) == 1
     proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", *FAST, ray=cluster["address"])
     # the family's worker dies after the family's window is written: the retry resumes
-    manifest = tmp_path / "ray" / "three" / "manifest.json"
-    killed = _kill_when("ray::smcog family three", ready=lambda: manifest.exists() and '"quality"' in manifest.read_text())
+    def window_written(out=tmp_path / "ray" / "three"):        # in the generation the run is building
+        gen = generations.building(out)
+        manifest = gen / "manifest.json" if gen is not None else out / "none"
+        try:
+            return '"quality"' in manifest.read_text()
+        except FileNotFoundError:
+            return False
+    killed = _kill_when("ray::smcog family three", ready=window_written)
     stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert killed and proc.returncode == 1, stderr
     assert "nightly: 3 families, 1 failed: broken" in stdout

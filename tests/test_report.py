@@ -3,6 +3,7 @@ import re
 import subprocess
 
 from pipeline.mesh import examples
+from pipeline.output import report
 
 from helpers import chromium
 
@@ -16,6 +17,18 @@ def test_report_is_self_contained(plates_run):
     assert "Physics per part" in page and page.count("sag under its own weight") == 0   # titles are in the PNGs
     assert len(list((plates_run / "figures" / "sag").glob("*.png"))) == len(examples.SHAPES)
     assert (plates_run / "figures" / "clamps.json").exists()
+
+
+def test_the_parts_table_is_in_natural_order_with_the_thickness_the_physics_assumed(plates_run):
+    assert sorted(["plate_10", "plate_2", "plate_1", "plate_11"], key=report.natural_key) == \
+        ["plate_1", "plate_2", "plate_10", "plate_11"]
+    page = (plates_run / "report.html").read_text()
+    table = page[page.index("<h2>Parts</h2>"):]
+    table = table[:table.index("</table>")]
+    rows = re.findall(r"<tr><td>([^<]*)</td>", table)
+    assert rows == sorted(examples.SHAPES, key=report.natural_key)
+    # the example plates are open surfaces: no measured thickness, the physics' 1 mm shown as assumed
+    assert "nan" not in table and table.count("assumed (physics.thickness_mm)") == len(examples.SHAPES)
 
 
 def test_report_in_headless_chromium(plates_run, tmp_path):

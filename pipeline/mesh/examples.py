@@ -96,6 +96,45 @@ def write_family(folder, names=None):
     return paths
 
 
+def many_outline(rng):
+    """A random outline of the example plate: two to four round holes and a notch in the
+    top or bottom edge, all between the shared corners (``rng``: numpy Generator)."""
+    holes = [(rng.uniform(110, 290), rng.uniform(95, 205), rng.uniform(12, 35)) for _ in range(rng.integers(2, 5))]
+    x0 = rng.uniform(100, 260)
+    w, d, top = rng.uniform(20, 60), rng.uniform(15, 50), bool(rng.integers(2))
+
+    def inside(x, y):
+        keep = np.ones(np.shape(x), bool)
+        for cx, cy, r in holes:
+            keep &= (x - cx) ** 2 + (y - cy) ** 2 > r ** 2
+        edge = (y > HEIGHT - d) if top else (y < d)
+        return keep & ~(edge & (x > x0) & (x < x0 + w))
+    return inside
+
+
+def write_many_family(folder, count, pitch=7.0, seed=0):
+    """``count`` flat plates sharing the example's three corner squares, each with its own
+    outline (:func:`many_outline`) and moved rigidly (a random rotation and translation),
+    as STL files ``plate_<i>.stl``; the families of issue 25's size bench. Returns the paths."""
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(count):
+        rng = np.random.default_rng([seed, i])
+        v, f = sheet(lambda x, y, inside=many_outline(rng): inside(x, y) | _shared(x, y), WIDTH, HEIGHT, pitch, flat)
+        q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        q = q * np.sign(np.diag(r))
+        if np.linalg.det(q) < 0:
+            q[:, 0] = -q[:, 0]
+        v = v @ q.T + rng.uniform(-500, 500, 3)
+        path = folder / f"plate_{i + 1}.stl"
+        trimesh.Trimesh(v, f, process=False).export(path)
+        paths.append(path)
+    return paths
+
+
 # --- the descent's test family (pipeline.join.descent) ---------------------------------------
 # Three flat sheets share three corner squares (the planted grasp). The smallest also has
 # a deep flange folded down along part of its right edge: its highest-Q grasps all put a

@@ -13,6 +13,8 @@ Figures are embedded as data URIs: the page needs no network and no other file.
 import base64
 import html
 import json
+import math
+import re
 from pathlib import Path
 
 
@@ -65,6 +67,12 @@ def _fmt(v):
     if isinstance(v, (list, tuple)):
         return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
     return html.escape(str(v))
+
+
+def natural_key(name):
+    """Sort key of a part name in natural order: its digit runs compare as numbers
+    (plate_2 before plate_10)."""
+    return [(0, int(t), t) if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name)]
 
 
 def _table(rows, columns):
@@ -154,7 +162,12 @@ def write(out, loaded, result, doc, draw=True):
     table = pq.read_table(out / "quality" / "histogram.parquet")
     hist = {c: table[c].to_numpy(zero_copy_only=False) for c in table.column_names}
     windows = {r["part"]: r for r in pq.read_table(out / "quality" / "windows.parquet").to_pylist()}
-    parts_rows = pq.read_table(out / "parts.parquet").to_pylist()
+    parts_rows = sorted(pq.read_table(out / "parts.parquet").to_pylist(), key=lambda r: natural_key(r["part"]))
+    for r in parts_rows:        # an open surface has no measured thickness: the physics assumes one
+        measured = r["thickness_mm"] is not None and not math.isnan(r["thickness_mm"])
+        r["thickness"] = "measured (2V/A)" if measured else "assumed (physics.thickness_mm)"
+        if not measured:
+            r["thickness_mm"] = float(doc["config"]["physics"]["thickness_mm"])
     deflection = None
     if (out / "deflection.parquet").exists():
         t = pq.read_table(out / "deflection.parquet")
@@ -192,7 +205,7 @@ def write(out, loaded, result, doc, draw=True):
                         "<section><h2>Overlay (the parts seen along the gripper's z axis)</h2>"
                         + "".join(overlays) + "</section>"))
     sections.append("<section><h2>Parts</h2>" + _table(parts_rows, [
-        "part", "sheet", "triangles", "source_triangles", "thickness_mm", "boundary_loops",
+        "part", "sheet", "triangles", "source_triangles", "thickness_mm", "thickness", "boundary_loops",
         "t_junction_edges", "components", "units"]) + "</section>")
     rows = clamp_table(doc) if doc["grasps"] else []
     if doc["grasps"]:
