@@ -461,12 +461,19 @@ class Searches:
     def __init__(self, con, p, log, parts):
         self.con, self.p, self.log, self.parts = con, p, log, parts
 
-    def bounds(self):
-        """Steps 7-8: table ``worst``; returns its row count."""
+    def bounds(self, q_lo=-math.inf):
+        """Steps 7-8 of the grasps of q at least ``q_lo``: table ``worst``; returns its row count."""
         p = self.p
         sql.materialise(self.con, "match/07_bounds",
-                        {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"]})
+                        {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"],
+                         "q_lo": q_lo})
         return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
+
+    def q_at(self, k):
+        """The ``k``-th highest q of the reference grasps (ties counted), or None when there
+        are fewer."""
+        rows = self.con.execute("select q from refs order by q desc limit 1 offset $1", [k - 1]).fetchall()
+        return rows[0][0] if rows else None
 
     def reach_bounds(self):
         """Table ``bounds`` (step 7) for the cover search: here already."""
@@ -606,6 +613,17 @@ def _parts(con):
     return con.execute("select count(distinct part) from members").fetchall()[0][0]
 
 
+FIRST_BOUNDS = 65536    # the grasps whose bounds bounded mode computes first (highest q)
+
+
+def _proven(con, keep):
+    """The ``keep``-th largest proven lower bound of a worst-part q in table ``worst`` (a
+    lower bound on the ``keep``-th best common grasp's), or None."""
+    rows = con.execute("select worst_q_min from worst where worst_q_min is not null "
+                       "order by worst_q_min desc limit 1 offset $1", [keep - 1]).fetchall()
+    return rows[0][0] if rows else None
+
+
 def bounded(con, log, keep, searches, no_common="all"):
     """Search grasps in descending upper bound of their worst-part q until no unsearched
     grasp can beat the ``keep``-th best common grasp found. With none common,
@@ -616,14 +634,21 @@ def bounded(con, log, keep, searches, no_common="all"):
     ``searched``, ``found`` and ``refs`` are in ``con``."""
     t = time.perf_counter()
     parts = searches.parts
-    n_worst = searches.bounds()
-    # the keep-th largest proven lower bound is a lower bound on the keep-th best
-    rows = con.execute("select worst_q_min from worst where worst_q_min is not null "
-                       "order by worst_q_min desc limit 1 offset $1", [keep - 1]).fetchall()
-    best = rows[0][0] if rows else None
-    log(f"matches: bounds: {n_worst:,} grasps reach every other part; the best common grasp "
-        f"has a worst-part q of at least {best if best is not None else 'nothing known'} "
-        f"({time.perf_counter() - t:.1f} s)")
+    # the bounds of the FIRST_BOUNDS best grasps by q first: when they prove a common grasp
+    # at least as good as all the rest's own q, none of the rest can beat it (a grasp's
+    # worst-part q is at most its own), so their bounds are never needed
+    q_lo = searches.q_at(FIRST_BOUNDS)
+    n_worst = searches.bounds(q_lo if q_lo is not None else -math.inf)
+    best = _proven(con, keep)
+    if q_lo is not None and (best is None or best < q_lo):
+        q_lo = None
+        n_worst = searches.bounds()
+        best = _proven(con, keep)
+    log(f"matches: bounds: {n_worst:,} grasps "
+        + (f"of q >= {q_lo:.6g} (the {FIRST_BOUNDS:,} best; the others cannot beat the common grasp they prove) "
+           if q_lo is not None else "")
+        + f"reach every other part; the best common grasp has a worst-part q of at least "
+        f"{best if best is not None else 'nothing known'} ({time.perf_counter() - t:.1f} s)")
     search_stats, batch = [], 4096
     while True:
         threshold = best if best is not None else -math.inf

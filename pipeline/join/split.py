@@ -13,6 +13,7 @@ exactly as before.
 ``cluster`` is a :class:`pipeline.cluster.Cluster` (its ``ray``, ``get``, ``cpus``,
 ``work`` folder, ``quiet`` and ``retries``); this module imports no Ray itself.
 """
+import math
 import time
 from pathlib import Path
 
@@ -32,9 +33,9 @@ class JoinRange:
         self.con = sql.connect(threads=1, memory_gib=cfg["matches"]["memory_gib"], spill_dir=spill_dir)
         self.p = matches.prepare_range(self.con, feature_files, cfg, ref_bins, self.log)
 
-    def bounds(self, parts):
-        """Steps 7-8 of this range's references: their rows of table ``worst``."""
-        matches.Searches(self.con, self.p, self.log, parts).bounds()
+    def bounds(self, parts, q_lo):
+        """Steps 7-8 of this range's references of q at least ``q_lo``: their rows of table ``worst``."""
+        matches.Searches(self.con, self.p, self.log, parts).bounds(q_lo)
         return self.con.table("worst").to_arrow_table()
 
     def reach_bounds(self):
@@ -103,10 +104,17 @@ class RangeSearches:
             f"(sizes {', '.join(str(r[3]) for r in rows)}) on {len(self.actors)} Ray actors "
             f"({time.perf_counter() - t:.1f} s)")
 
-    def bounds(self):
-        tables = self.cluster.get([a.bounds.remote(self.parts) for a in self.actors], "matches: bounds")
+    def bounds(self, q_lo=-math.inf):
+        tables = self.cluster.get([a.bounds.remote(self.parts, q_lo) for a in self.actors], "matches: bounds")
         self._table("worst", tables)
         return self.con.execute("select count(*) from worst").fetchall()[0][0]
+
+    def q_at(self, k):
+        """The ``k``-th highest q of the reference grasps, every range's (the canonical
+        views of view ``features``), or None when there are fewer."""
+        rows = self.con.execute("select q from features where view = 0 order by q desc limit 1 offset $1",
+                                [k - 1]).fetchall()
+        return rows[0][0] if rows else None
 
     def reach_bounds(self):
         """Table ``bounds`` (step 7) of every range, for the cover search."""

@@ -1,9 +1,9 @@
--- matches, step 7, bounds: per reference grasp and other part it reaches, what the
--- group's summary proves without a search: q_max, the q of the best member in reach (no
--- match is better), and whether the core's best member is a match (core_match, exact
--- test), with its q (core_q: the best match is at least this good). A part where no
--- member in reach can pass the axis test (axes_within) is not reached.
--- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg, $pos_tol
+-- matches, step 7, bounds: per reference grasp of q at least $q_lo and other part it
+-- reaches, what the group's summary proves without a search: q_max, the q of the best
+-- member in reach (no match is better), and whether the core's best member is a match
+-- (core_match, exact test), with its q (core_q: the best match is at least this good). A
+-- part where no member in reach can pass the axis test (axes_within) is not reached.
+-- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg, $pos_tol, $q_lo
 select
     r.part, r.candidate, r.q, t.match_part, r.group_id,
     u.q as q_max,
@@ -22,5 +22,6 @@ join members as u
     on u.part = t.match_part and u.member_order = t.union_top
 left join members as k
     on k.part = t.match_part and k.member_order = t.core_top
-where axes_within(r.polar_0, r.polar_0, r.polar_1, r.polar_1, r.polar_2, r.polar_2,
+where r.q >= $q_lo
+  and axes_within(r.polar_0, r.polar_0, r.polar_1, r.polar_1, r.polar_2, r.polar_2,
                   t.polar_lo_0, t.polar_hi_0, t.polar_lo_1, t.polar_hi_1, t.polar_lo_2, t.polar_hi_2, $cone_deg)
