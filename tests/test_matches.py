@@ -1,8 +1,11 @@
 """The DuckDB similarity join against a brute-force all-pairs check of the rule."""
+import math
+
 import numpy as np
 import pytest
 
 from pipeline.core import config
+from pipeline.join import matches
 
 from helpers import best_common, family, join_and_brute_force, split_join
 
@@ -91,6 +94,28 @@ def test_bounded_mode_without_a_common_grasp_searches_what_the_cover_needs(tmp_p
     assert _cover_of(got, qs, chosen) == _cover_of(want, qs, qs)
     assert _cover_of(want, qs, qs)[0] == 2
     assert len(chosen) < len(qs) / 2
+
+
+@pytest.mark.parametrize("far", [False, True], ids=["common", "no common"])
+def test_bounded_mode_bounds_the_best_grasps_first(tmp_path, monkeypatch, far):
+    """With the bounds of the 64 best grasps by q first: where they prove a common grasp
+    no other grasp's own q can beat, the others' bounds are never computed and the best
+    common grasp is the brute force's; where they do not, every bound is computed."""
+    monkeypatch.setattr(matches, "FIRST_BOUNDS", 64)
+    asked, bounds = [], matches.Searches.bounds
+    monkeypatch.setattr(matches.Searches, "bounds", lambda self, q_lo=-math.inf: asked.append(q_lo) or bounds(self, q_lo))
+    rng = np.random.default_rng(5)
+    fam = family(rng, n_parts=3, per_part=300)
+    if far:
+        fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])
+    got, want, _, stats, qs = join_and_brute_force(fam, rng, _cfg(), tmp_path, q_decimals=3)
+    assert all(want[k] == pytest.approx(v) for k, v in got.items())
+    assert math.isfinite(asked[0]) and asked[0] == sorted(qs.values(), reverse=True)[63]
+    parts = sorted(fam)
+    if far:
+        assert asked[1:] == [-math.inf] and best_common(want, qs, parts) is None and stats["searched"] == "cover"
+    else:
+        assert asked == asked[:1] and best_common(got, qs, parts) == best_common(want, qs, parts) is not None
 
 
 @pytest.mark.parametrize("mode", ["full", "bounded"])
