@@ -96,26 +96,29 @@ def test_bounded_mode_without_a_common_grasp_searches_what_the_cover_needs(tmp_p
     assert len(chosen) < len(qs) / 2
 
 
-@pytest.mark.parametrize("far", [False, True], ids=["common", "no common"])
-def test_bounded_mode_bounds_the_best_grasps_first(tmp_path, monkeypatch, far):
-    """With the bounds of the 64 best grasps by q first: where they prove a common grasp
-    no other grasp's own q can beat, the others' bounds are never computed and the best
-    common grasp is the brute force's; where they do not, every bound is computed."""
-    monkeypatch.setattr(matches, "FIRST_BOUNDS", 64)
+@pytest.mark.parametrize("first, far, partial", [(300, False, True), (64, False, False), (64, True, False)],
+                         ids=["proven", "not proven", "no common"])
+def test_bounded_mode_bounds_the_best_grasps_first(tmp_path, monkeypatch, first, far, partial):
+    """The bounds of the ``first`` best grasps by q first: where they prove a common grasp
+    no other grasp's own q can beat (the 300 best here), the others' bounds are never
+    computed; where they do not (the 64 best, and a family with none common), every bound
+    is. Either way the join finds what the brute force finds."""
+    monkeypatch.setattr(matches, "FIRST_BOUNDS", first)
     asked, bounds = [], matches.Searches.bounds
     monkeypatch.setattr(matches.Searches, "bounds", lambda self, q_lo=-math.inf: asked.append(q_lo) or bounds(self, q_lo))
     rng = np.random.default_rng(5)
     fam = family(rng, n_parts=3, per_part=300)
     if far:
-        fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])
+        fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])      # seven times larger: no match anywhere
     got, want, _, stats, qs = join_and_brute_force(fam, rng, _cfg(), tmp_path, q_decimals=3)
     assert all(want[k] == pytest.approx(v) for k, v in got.items())
-    assert math.isfinite(asked[0]) and asked[0] == sorted(qs.values(), reverse=True)[63]
+    assert asked[0] == sorted(qs.values(), reverse=True)[first - 1]
+    assert asked[1:] == ([] if partial else [-math.inf])
     parts = sorted(fam)
     if far:
-        assert asked[1:] == [-math.inf] and best_common(want, qs, parts) is None and stats["searched"] == "cover"
+        assert best_common(want, qs, parts) is None and stats["searched"] == "cover"
     else:
-        assert asked == asked[:1] and best_common(got, qs, parts) == best_common(want, qs, parts) is not None
+        assert best_common(got, qs, parts) == best_common(want, qs, parts) is not None
 
 
 @pytest.mark.parametrize("mode", ["full", "bounded"])
