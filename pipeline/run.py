@@ -74,9 +74,10 @@ class Context:
 
     parts_dir: Path
     files: list
-    out: Path
+    out: Path                     # the generation the stages write (pipeline.core.generations)
     cfg: dict
     log: Callable
+    folder: Path = None           # the run folder (out is one of its generations)
     shas: list = None
     loaded: list = None
     bands: dict = None
@@ -439,7 +440,7 @@ def _report(ctx):
         ctx.spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
                                                for p in todo], "report: band figures")
     report.write(ctx.out, ctx.loaded, result, ctx.doc, draw=draw)
-    ctx.log(f"report: {ctx.out / 'report.html'}")
+    ctx.log(f"report: {(ctx.folder or ctx.out) / 'report.html'}")
     return {}
 
 
@@ -507,7 +508,7 @@ def _run(parts_dir, files, out, cfg, log, cluster=None):
     """Run or read back every stage of :data:`STAGES` in order, into a new generation of
     run folder ``out`` (:mod:`pipeline.core.generations`) that becomes the current one when
     complete; return the run summary."""
-    ctx = Context(Path(parts_dir), files, out, cfg, log)
+    ctx = Context(Path(parts_dir), files, out, cfg, log, folder=out)
     ctx.shas = [parts.file_sha256(f) for f in files]
     for i, sha in enumerate(ctx.shas):
         if sha in ctx.shas[:i]:

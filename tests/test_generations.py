@@ -16,6 +16,7 @@ import pytest
 
 from pipeline import open_run, run
 from pipeline.core import config, generations
+from pipeline.core.errors import InputError
 from pipeline.output import session
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -86,6 +87,8 @@ def test_a_reader_keeps_its_generation_through_a_rerun(done, example_family):
         assert r.matches.collect().equals(seen)
         assert len(_generations(done)) == 2
     assert generations.clean(done) == [] and _generations(done) == [generations.current(done).name]
+    with pytest.raises(InputError, match="closed"):
+        r.matches
 
 
 def test_the_sql_session_reads_the_generation_it_opened(done, example_family):
@@ -140,36 +143,55 @@ def test_a_rerun_killed_while_it_flips_leaves_a_whole_run_and_resumes(done, exam
 
 READER = textwrap.dedent("""
     import json, sys, time
+    from pipeline import open_run
     from pipeline.core.errors import InputError
     from pipeline.output import session
     out, until = sys.argv[1], float(sys.argv[2])
     reads, mixed, families, waits = 0, [], set(), 0
+    CHECK = (
+        "select"
+        " (select list(distinct part order by part) from parts),"
+        " (select list(distinct part order by part) from candidates),"
+        " (select list(distinct part order by part) from design),"
+        " (select count(*) from matches m anti join candidates c using (part, candidate)),"
+        " (select count(*) from matches m anti join candidates c"
+        "      on c.part = m.match_part and c.candidate = m.match_candidate),"
+        " (select count(*) from cover v anti join candidates c using (part, candidate)),"
+        " (select count(*) from design d anti join parts p using (part))")
+
+    def by_sql():
+        # the SQL session (smcog sql): one generation for the whole session
+        con, _ = session.connect(out)
+        row = con.execute(CHECK).fetchone()
+        con.close()
+        return row[0], row
+
+    def by_polars():
+        # open_run: every frame and run.json of one generation
+        with open_run(out) as r:
+            names = sorted(r.summary["parts"])
+            cand = r.candidates.select("part", "candidate")
+            row = (sorted(r.parts.collect()["part"].unique().to_list()),
+                   sorted(cand.collect()["part"].unique().to_list()),
+                   sorted(r.design.collect()["part"].unique().to_list()),
+                   r.matches.join(cand, on=["part", "candidate"], how="anti").collect().height,
+                   r.matches.join(cand, left_on=["match_part", "match_candidate"], right_on=["part", "candidate"],
+                                  how="anti").collect().height,
+                   r.cover.join(cand, on=["part", "candidate"], how="anti").collect().height,
+                   r.design.join(r.parts, on="part", how="anti").collect().height)
+        return names, row
+
     while time.time() < until:
         try:
-            con, _ = session.connect(out)
+            names, row = (by_sql, by_polars)[reads % 2]()
         except InputError:
             waits += 1          # no run has completed yet
             time.sleep(0.05)
             continue
-        with open(con.execute("select current_setting('allowed_directories')[1]").fetchone()[0] + "run.json") as f:
-            summary = json.load(f)
-        row = con.execute('''
-            select
-                (select list(distinct part order by part) from parts),
-                (select list(distinct part order by part) from candidates),
-                (select list(distinct part order by part) from design),
-                (select count(*) from matches m anti join candidates c using (part, candidate)),
-                (select count(*) from matches m anti join candidates c
-                     on c.part = m.match_part and c.candidate = m.match_candidate),
-                (select count(*) from cover v anti join candidates c using (part, candidate)),
-                (select count(*) from design d anti join parts p using (part))
-        ''').fetchone()
-        names = sorted(summary["parts"])
-        if not (row[0] == row[1] == names and set(row[2]) <= set(names) and row[3:] == (0, 0, 0, 0)):
+        if not (row[0] == row[1] == names and set(row[2]) <= set(names) and tuple(row[3:]) == (0, 0, 0, 0)):
             mixed.append(repr(row))
         families.add(names[0])
         reads += 1
-        con.close()
     print(json.dumps({"reads": reads, "mixed": mixed, "families": sorted(families), "waits": waits}))
 """)
 
@@ -177,9 +199,10 @@ READER = textwrap.dedent("""
 def test_readers_never_see_a_mixed_run_while_a_writer_reruns_and_is_killed(example_family, renamed_family,
                                                                          tmp_path):
     """Real processes: a reader queries matches, cover, design, candidates and parts of
-    the current run in a loop (each query one SQL session, checked against the run's own
-    run.json), while a writer reruns the folder alternately on two families whose parts
-    differ, killed by SIGKILL at random moments, half its runs."""
+    the current run in a loop, by turns one SQL session (joins within the session's
+    tables) and one open_run (the same joins in polars, and the tables' parts against the
+    generation's own run.json), while a writer reruns the folder alternately on two
+    families whose parts differ, killed by SIGKILL at random moments, half its runs."""
     out = tmp_path / "r"
     rng = random.Random(7)
     until = time.time() + 55

@@ -48,7 +48,6 @@ CURRENT = "current"
 BUILDING = "building"
 READERS = ".readers"
 LOCK = ".lock"
-SPILL = ".spill"
 _OWN = {LOCK, GENERATIONS, CURRENT, BUILDING}    # the run folder's own entries, not a generation's
 
 
@@ -149,8 +148,10 @@ def begin(out):
     if base is None:
         gen = _make(out, lambda folder: None)
     else:
+        # a generation's own hidden entries (its readers' lock, the spill folder, a killed
+        # stage's staging folder) stay behind
         gen = _make(out, lambda folder: _link_tree(base, folder, _generation_entry if base == out else
-                                                   lambda name: name != READERS and name != SPILL))
+                                                   lambda name: not name.startswith(".")))
     store.kill_point("generations:made")
     _point(out, BUILDING, gen)
     return gen

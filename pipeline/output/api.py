@@ -53,8 +53,9 @@ class Run:
 
     def close(self):
         """Release the generation (a rerun may then remove it); frames not yet collected
-        must not be read after this."""
+        must not be read after this, and no table is given after it."""
         self._snapshot.close()
+        self._closed = True
 
     def __enter__(self):
         return self
@@ -70,6 +71,9 @@ class Run:
             raise AttributeError(f"{type(self).__name__} has no table {name!r}; tables: {', '.join(TABLES)}")
         import polars as pl
 
+        if self.__dict__.get("_closed"):
+            raise InputError(f"{self.folder}: this open_run was closed (its generation may be gone); "
+                             "open the run again")
         rel, stage = TABLES[name]
         files = store.table_files(self.path, rel)
         if not files:
