@@ -72,13 +72,18 @@ def building(out):
     return gen if gen is not None and gen != current(out) else None
 
 
-def _point(out, name, gen):
-    """Make pointer ``out/name`` name generation ``gen``: a new symlink renamed over the old."""
-    tmp = Path(out) / f".{name}.{os.getpid()}.tmp"
+def _symlink(target, link):
+    """Make ``link`` a symlink to ``target`` atomically: a new link renamed over the old."""
+    tmp = link.with_name(f".{link.name}.{os.getpid()}.tmp")
     if tmp.is_symlink() or tmp.exists():
         tmp.unlink()
-    os.symlink(f"{GENERATIONS}/{gen.name}", tmp)
-    os.replace(tmp, Path(out) / name)
+    os.symlink(target, tmp)
+    os.replace(tmp, link)
+
+
+def _point(out, name, gen):
+    """Make pointer ``out/name`` name generation ``gen``."""
+    _symlink(f"{GENERATIONS}/{gen.name}", Path(out) / name)
 
 
 def _new_name(out):
@@ -207,13 +212,8 @@ def _link_top(out, gen):
         if entry.is_symlink() and entry.name not in _OWN and entry.name not in names:
             entry.unlink()
     for name in names:
-        link = out / name
-        if not link.is_symlink():
-            tmp = out / f".{name}.{os.getpid()}.tmp"
-            if tmp.is_symlink():
-                tmp.unlink()
-            os.symlink(f"{CURRENT}/{name}", tmp)
-            os.replace(tmp, link)
+        if not (out / name).is_symlink():
+            _symlink(f"{CURRENT}/{name}", out / name)
 
 
 def clean(out):

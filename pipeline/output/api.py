@@ -44,6 +44,7 @@ class Run:
 
     def __init__(self, folder):
         self.folder = Path(folder)
+        self._closed = False
         self._snapshot = generations.snapshot(folder)
         try:
             self.path = store.check_run(self._snapshot.path)
@@ -71,7 +72,7 @@ class Run:
             raise AttributeError(f"{type(self).__name__} has no table {name!r}; tables: {', '.join(TABLES)}")
         import polars as pl
 
-        if self.__dict__.get("_closed"):
+        if self._closed:
             raise InputError(f"{self.folder}: this open_run was closed (its generation may be gone); "
                              "open the run again")
         rel, stage = TABLES[name]

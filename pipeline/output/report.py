@@ -13,13 +13,12 @@ Figures are embedded as data URIs: the page needs no network and no other file.
 import base64
 import html
 import json
-import math
 import re
 from pathlib import Path
 
 
 from ..core import store
-from ..design import gripper
+from ..design import gripper, physics
 from ..join import descent
 from . import figures, viewer
 
@@ -164,10 +163,10 @@ def write(out, loaded, result, doc, draw=True):
     windows = {r["part"]: r for r in pq.read_table(out / "quality" / "windows.parquet").to_pylist()}
     parts_rows = sorted(pq.read_table(out / "parts.parquet").to_pylist(), key=lambda r: natural_key(r["part"]))
     for r in parts_rows:        # an open surface has no measured thickness: the physics assumes one
-        measured = r["thickness_mm"] is not None and not math.isnan(r["thickness_mm"])
-        r["thickness"] = "measured (2V/A)" if measured else "assumed (physics.thickness_mm)"
-        if not measured:
-            r["thickness_mm"] = float(doc["config"]["physics"]["thickness_mm"])
+        part = by_name[r["part"]]
+        r["thickness_mm"] = physics.thickness_mm(part, doc["config"])
+        r["thickness"] = ("measured (2V/A)" if r["thickness_mm"] == part.thickness_mm
+                          else "assumed (physics.thickness_mm)")
     deflection = None
     if (out / "deflection.parquet").exists():
         t = pq.read_table(out / "deflection.parquet")
