@@ -371,6 +371,10 @@ def _physics_warnings(ctx):
     sizes = {p.name: float(np.ptp(p.vertices, axis=0).max()) for p in ctx.loaded}
     for gi, g in enumerate(ctx.doc["grasps"]):
         for name, pl in g["placements"].items():
+            if pl.get("fit") == "turned":
+                ctx.warn(f"grasp {gi}, part {name}: placed turned from the best rigid fit toward the grasp frame "
+                         "to keep every clamp axis in the friction cone; a contact is "
+                         f"{max(pl['position_error_mm']):.3g} mm off the gripper's (design.json's fit)")
             if pl["epsilon_reason"]:
                 ctx.warn(f"grasp {gi}, part {name}: epsilon is 0: {pl['epsilon_reason']}")
             if pl["sag_mm"] is None:

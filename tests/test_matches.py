@@ -130,7 +130,7 @@ def test_join_with_a_position_tolerance_equals_brute_force(tmp_path, mode):
                                     q_decimals=3)
 
     got, want, con, stats, qs = run(tmp_path / "on", "matches.position_tolerance_mm=6")
-    _, loose, _, _, _ = run(tmp_path / "off")
+    _, loose, _, _, _ = run(tmp_path / "off", "matches.position_tolerance_mm=0")
     if mode == "full":
         _assert_equal(got, want)
         assert con.execute("select max(position_error_mm) from matches").fetchone()[0] <= 6
@@ -158,3 +158,30 @@ def test_join_split_into_ranges_equals_the_whole_join(tmp_path, flat, ranges):
     assert searched == [b[3] for b in bins]
     assert sum(b[3] for b in bins) == driver.execute("select count(*) from range_refs").fetchall()[0][0]
     assert len(whole) > 1000 and sorted(rows) == sorted(whole)
+
+
+def test_the_3_clamp_position_error_in_sql_equals_the_best_rigid_fit():
+    """``tri_plane_e2`` (sql/match/00_macros.sql), the 3-clamp position test without a
+    function call, against Kabsch on the contacts themselves: random triangles, noisy
+    copies, mirrored copies (a turn in space maps a flat triangle onto its mirror image)."""
+    import duckdb
+
+    from pipeline.core import sql
+    from pipeline.core.geometry import position_errors
+
+    rng = np.random.default_rng(3)
+    ref = rng.uniform(-300, 300, (3000, 3, 3))
+    member = ref + rng.normal(0, rng.uniform(0.1, 30, (3000, 1, 1)), ref.shape)
+    member[::3] = member[::3] * [1, 1, -1]            # mirrored
+    member[1::3] = rng.uniform(-300, 300, (1000, 3, 3))     # unrelated triangles: large errors
+    side = lambda p: np.stack([np.linalg.norm(p[:, 1] - p[:, 2], axis=1), np.linalg.norm(p[:, 0] - p[:, 2], axis=1),
+                               np.linalg.norm(p[:, 0] - p[:, 1], axis=1)], axis=1)
+    con = duckdb.connect()
+    sql.script(con, "match/00_macros")
+    got = np.array(con.execute(
+        "select tri_plane_e2(a2, tri_x(a0, a1, a2), tri_y(a0, a1, a2), b2, tri_x(b0, b1, b2), tri_y(b0, b1, b2)) "
+        "from (select unnest($1) as a0, unnest($2) as a1, "
+        "unnest($3) as a2, unnest($4) as b0, unnest($5) as b1, unnest($6) as b2)",
+        [*side(ref).T.tolist(), *side(member).T.tolist()]).fetchall())[:, 0]
+    want = position_errors(ref, member).max(axis=1)
+    assert np.sqrt(np.maximum(got, 0)) == pytest.approx(want, rel=1e-6, abs=1e-6)

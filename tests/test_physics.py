@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.core import config
+from pipeline.core.geometry import position_error
 from pipeline.design import physics
 from pipeline.mesh import parts
 
@@ -206,7 +207,7 @@ def test_self_weight_sag_scales_as_inverse_thickness_squared_and_modulus():
 def test_position_error_of_the_reproducer_is_9_4_mm():
     a = np.array([(0, 0, 0), (100, 0, 0), (50, 10, 0)], float)
     b = np.array([(0, 0, 0), (95.5, 0, 0), (47.75, 24.09, 0)], float)
-    err = physics.position_error(a, b)
+    err = position_error(a, b)
     assert err.max() == pytest.approx(9.39, abs=0.01)
 
 
@@ -214,7 +215,87 @@ def test_position_error_of_a_congruent_pair_is_zero():
     rng = np.random.default_rng(2)
     a = rng.uniform(-100, 100, (4, 3))
     r, t = rotation(rng), rng.uniform(-500, 500, 3)
-    assert physics.position_error(a, a @ r.T + t).max() < 1e-9
+    assert position_error(a, a @ r.T + t).max() < 1e-9
+
+
+def _grasp_frame(points):
+    """The grasp frame's transform of ``points (n, 3)``, as the design builds it."""
+    from pipeline.search import features
+
+    rot, origin = features.frame(points)
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rot, -rot @ origin
+    return t
+
+
+def _scattered(rng, n, noise):
+    """Gripper contacts (a grasp frame's image of ``n`` points) and a part's matching
+    contacts: the same points moved by ``noise`` mm each, turned and shifted."""
+    q = rng.uniform(-300, 300, (n, 3)) * [1, 1, 0.1]
+    gripper = (q @ _grasp_frame(q)[:3, :3].T) + _grasp_frame(q)[:3, 3]
+    part = (q + rng.normal(0, noise, q.shape)) @ rotation(rng).T + rng.uniform(-900, 900, 3)
+    return gripper, part
+
+
+def test_the_placement_is_the_best_rigid_fit_of_all_contacts():
+    from pipeline.core.geometry import placed_errors
+    from pipeline.design import gripper as gr
+
+    rng = np.random.default_rng(5)
+    cone = math.degrees(math.atan(0.7))
+    for n in (3, 4, 6):
+        contacts, pts = _scattered(rng, n, 8.0)
+        frame = _grasp_frame(pts)
+        normals = np.tile([0.0, 0.0, 1.0], (n, 1)) @ frame[:3, :3]     # along the gripper's z when placed
+        t, how = gr.fit(pts, normals, contacts, np.tile([0.0, 0.0, 1.0], (n, 1)), frame, cone)
+        assert how == "best"
+        placed = placed_errors(t, contacts, pts)
+        assert placed.max() == pytest.approx(position_error(contacts, pts).max(), abs=1e-9)
+        sq = (placed ** 2).sum()
+        assert sq < (placed_errors(frame, contacts, pts) ** 2).sum()
+        for _ in range(200):        # no rigid motion near it fits the contacts better (least squares)
+            step = np.eye(4)
+            step[:3, :3], step[:3, 3] = _small_turn(rng, 0.01), rng.normal(0, 0.5, 3)
+            assert (placed_errors(step @ t, contacts, pts) ** 2).sum() >= sq - 1e-9
+
+
+def _small_turn(rng, angle):
+    """A rotation by ``angle`` radians about a random axis."""
+    from scipy.spatial.transform import Rotation
+
+    axis = rng.normal(size=3)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+
+
+def test_a_best_fit_that_turns_an_axis_out_of_the_cone_is_turned_toward_the_grasp_frame():
+    from pipeline.core.geometry import placed_errors
+    from pipeline.design import gripper as gr
+
+    rng = np.random.default_rng(11)
+    cone = math.degrees(math.atan(0.7))
+    contacts, pts = _scattered(rng, 4, 12.0)
+    frame = _grasp_frame(pts)
+    axes = np.tile([0.0, 0.0, 1.0], (4, 1))
+    best = gr.fit(pts, axes @ frame[:3, :3], contacts, axes, frame, cone)[0]
+    # clamp 0's normal just inside the cone in the grasp frame, tipped the way the best fit
+    # turns it further: out of the cone under the best fit
+    turn = np.eye(4)
+    turn[:3, :3] = best[:3, :3] @ frame[:3, :3].T
+    alpha = math.radians(cone - 0.05)
+    tips = [np.array([math.sin(alpha) * math.cos(b), math.sin(alpha) * math.sin(b), math.cos(alpha)])
+            for b in np.linspace(0, 2 * math.pi, 72, endpoint=False)]
+    tip = max(tips, key=lambda m: gr.axis_angles(turn, m[None], axes[:1])[0])
+    normals = axes @ frame[:3, :3]
+    normals[0] = frame[:3, :3].T @ tip
+    assert gr.in_cone(frame, normals, axes, cone) and not gr.in_cone(best, normals, axes, cone)
+    t, how = gr.fit(pts, normals, contacts, axes, frame, cone)
+    assert how == "turned" and gr.in_cone(t, normals, axes, cone)
+    r = t[:3, :3]
+    assert np.abs(r @ r.T - np.eye(3)).max() < 1e-12 and np.linalg.det(r) == pytest.approx(1.0)
+    placed = placed_errors(t, contacts, pts)
+    # between the two fits: no better than the best, and no worse than the grasp frame
+    assert position_error(contacts, pts).max() - 1e-9 <= placed.max()
+    assert (placed ** 2).sum() <= (placed_errors(frame, contacts, pts) ** 2).sum() + 1e-9
 
 
 # --- in a run -------------------------------------------------------------------------------
@@ -237,6 +318,10 @@ def test_every_design_placement_carries_its_physics(plates_run):
             assert pl["sag_mm"] > 0 and len(pl["sag_at"]) == 3
             # the matched contacts are within 5 % per distance: a few mm on a 400 mm plate
             assert max(pl["position_error_mm"]) < 0.05 * 400
+            # placed by the best rigid fit: no contact farther from the gripper's than it must be
+            assert pl["fit"] == "best"
+            assert max(pl["position_error_mm"]) == pytest.approx(
+                position_error(np.array(g["contacts"]), np.array(pl["points"])).max(), abs=1e-6)
     rows = pq.read_table(plates_run / "design.parquet").to_pylist()
     assert {r["part"] for r in rows} == set(doc["grasps"][0]["placements"])
     assert all(r["clamp_load_n"] > 0 and r["sag_mm"] > 0 for r in rows)

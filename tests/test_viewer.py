@@ -98,7 +98,9 @@ def test_the_doors4_page_stays_under_10_mb(shared, tmp_path):
     from pipeline import run
     from pipeline.core import config
 
-    cfg = config.load(None, ["quality.beta=20000"])
+    # the page holds the meshes, whatever the grasp: the distance-only rule's window grasp,
+    # common to all four doors, is the quickest to find
+    cfg = config.load(None, ["quality.beta=20000", "matches.position_tolerance_mm=0"])
     run.run(shared / "parts" / "doors4", tmp_path / "r", cfg, log=lambda m: None)
     size = (tmp_path / "r" / "report.html").stat().st_size
     assert size < 10 * 2 ** 20, size

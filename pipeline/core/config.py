@@ -92,8 +92,9 @@ SCHEMA = (
     _k("matches.memory_gib", 4.0, "float", "the join's memory budget: DuckDB may use what the process does not "
        "already hold (at least a quarter of it); past it the join spills to `<run>/.spill`, and when that is not "
        "enough the run stops with exit 6", "matches", lo=0, lo_open=True),
-    _k("matches.position_tolerance_mm", 0.0, "float", "when > 0: every contact within this of its partner after "
-       "the best rigid alignment (Kabsch), enforced exactly by the join (0: off)", "matches", lo=0),
+    _k("matches.position_tolerance_mm", 15.0, "float", "every contact within this of its partner after the best "
+       "rigid alignment (Kabsch), enforced exactly by the join: the pad radius, so each pad still covers its contact "
+       "(0: off, the paper's distance-only rule, `paper.toml`)", "matches", lo=0),
     _k("descent.enabled", True, "bool", "search below the window when it holds no common grasp "
        "(`paper.toml`: false, the paper's single window)", "matches"),
     _k("descent.q_floor", 0.5, "float", "the descent's floor, as a fraction of Q_max", "matches",

@@ -126,12 +126,14 @@ def slivers(vertices, faces):
     return face_geometry(vertices, faces)[2] <= SLIVER_AREA * (size or 1.0) ** 2
 
 
-def position_errors(gripper, part):
-    """Per grasp and contact, the distance between the gripper's contact and the part's
-    after the best rigid motion of the part's contacts onto the gripper's.
+def rigid_fits(gripper, part):
+    """Per grasp, the best rigid motion of the part's contacts onto the gripper's: the
+    rotation ``r`` and translation ``t`` minimising ``sum |r x + t - y|^2`` over labelled
+    pairs ``(x, y)``.
 
-    The best rigid motion is Kabsch's: the SVD ``u s vt`` of the centred cross-covariance,
-    ``r = vt^T diag(1, 1, d) u^T`` with ``d = sign det(vt^T u^T)`` (a proper rotation).
+    It is Kabsch's: the SVD ``u s vt`` of the centred cross-covariance,
+    ``r = vt^T diag(1, 1, d) u^T`` with ``d = sign det(vt^T u^T)`` (a proper rotation), and
+    ``t = mean(y) - r mean(x)``.
 
     Parameters
     ----------
@@ -140,8 +142,15 @@ def position_errors(gripper, part):
 
     Returns
     -------
-    (g, n) float64
+    r : (g, 3, 3) float64
+    t : (g, 3) float64
     """
+    r, _, _, gc, pc = _fit(gripper, part)
+    return r, gc[:, 0] - np.einsum("gij,gj->gi", r, pc[:, 0])
+
+
+def _fit(gripper, part):
+    """Kabsch's rotation (:func:`rigid_fits`), the centred contacts and their means."""
     gc, pc = gripper.mean(axis=1, keepdims=True), part.mean(axis=1, keepdims=True)
     a, b = part - pc, gripper - gc
     u, _, vt = np.linalg.svd(np.einsum("gni,gnj->gij", a, b))
@@ -150,9 +159,33 @@ def position_errors(gripper, part):
     fix = np.ones((len(a), 3))
     fix[:, 2] = d
     r = np.einsum("gji,gj,gkj->gik", vt, fix, u)          # vt^T diag(fix) u^T
+    return r, a, b, gc, pc
+
+
+def rigid_fit(gripper, part):
+    """:func:`rigid_fits` of one grasp as a 4 x 4 transform (part -> gripper):
+    ``gripper, part (n, 3)`` -> ``(4, 4)``."""
+    r, t = rigid_fits(np.asarray(gripper, float)[None], np.asarray(part, float)[None])
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = r[0], t[0]
+    return out
+
+
+def position_errors(gripper, part):
+    """Per grasp and contact, the distance between the gripper's contact and the part's
+    after the best rigid motion of the part's contacts onto the gripper's
+    (:func:`rigid_fits`, whose arguments these are): ``(g, n)`` float64."""
+    r, a, b, _, _ = _fit(gripper, part)
     return np.linalg.norm(np.einsum("gij,gnj->gni", r, a) - b, axis=2)
 
 
 def position_error(gripper, part):
     """:func:`position_errors` of one grasp: ``gripper, part (n, 3)`` -> ``(n,)``."""
     return position_errors(np.asarray(gripper, float)[None], np.asarray(part, float)[None])[0]
+
+
+def placed_errors(transform, gripper, part):
+    """The distance of each contact of ``part (n, 3)`` moved by ``transform (4, 4)`` (part
+    -> gripper) from the gripper's ``(n, 3)``: the position error of that placement, ``(n,)``."""
+    t = np.asarray(transform, float)
+    return np.linalg.norm(np.asarray(part, float) @ t[:3, :3].T + t[:3, 3] - np.asarray(gripper, float), axis=1)

@@ -2,13 +2,18 @@
 placement of every part it serves, and their re-verification from the part meshes.
 
 The gripper frame is the grasp frame of the reference grasp (see
-:mod:`pipeline.search.features`). A part's placement maps its matched grasp's frame onto it:
-``transform`` takes part coordinates to gripper coordinates. Verification reloads each
-mesh and checks, for every placement: the faces exist and each point is that face's
-centroid (on the surface), the transform is rigid, every contact-to-contact distance is
-within tolerance of the gripper's, every clamp axis lies in the friction cone, and (with
-``matches.position_tolerance_mm``) every contact is within that of the gripper's after the
-best rigid alignment.
+:mod:`pipeline.search.features`). A part's placement, ``transform`` (part coordinates to
+gripper coordinates), is the best rigid fit of its n contacts onto the gripper's
+(``fit = "best"``, :func:`fit`), so no clamp lands farther from its contact than it must;
+where that fit would turn a clamp axis out of the friction cone (the join tests the cone
+in the grasp frame, which differs a little), the rotation is turned toward the grasp
+frame's until every axis is in (``fit = "turned"``). Verification reloads each mesh and
+checks, for every placement: the faces exist and each point is that face's centroid (on
+the surface), the transform is rigid and (``best``) no worse a fit than the best one,
+every contact-to-contact distance is within tolerance of the gripper's, every clamp axis
+lies in the friction cone under the transform, and (with
+``matches.position_tolerance_mm``) every contact is within that of the gripper's as
+placed (``turned``: after the best rigid alignment, the join's test).
 
 Per clamp the design also gives its approach direction on every part (how it slides
 onto the sheet edge) and whether it needs a rotary degree of freedom (:func:`approaches`).
@@ -18,17 +23,20 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-
 import pyarrow as pa
+from scipy.spatial.transform import Rotation, Slerp
 
 from ..core import rule, store
 from ..core.errors import VerificationError
-from ..core.geometry import boundary_edges, face_geometry, position_error
+from ..core.geometry import boundary_edges, face_geometry, placed_errors, position_error, rigid_fit
 from ..mesh import parts
 from ..search import features
 from . import physics
 
 ROTARY_DEG = 30.0   # a clamp whose approach directions spread more needs a rotary DoF
+CONE_SLACK_DEG = 1e-7   # the cone test's allowance for rounding (degrees)
+TURN_STEPS = 64     # steps of a turned fit from the best fit to the grasp frame (:func:`fit`)
+FIT_SLACK_MM = 1e-6   # the re-check's allowance for rounding between a best fit and its own
 
 
 def _axis_angle_deg(a, b):
@@ -52,13 +60,68 @@ def clamp_distance_error(errors, k, n):
 
 
 def placement(mesh_part, faces):
-    """Labelled contacts of a part: points and normals of ``faces`` and the part->grasp transform."""
+    """Labelled contacts of a part: points and normals of ``faces`` and the part->grasp
+    transform (the grasp frame, :func:`pipeline.search.features.frame`)."""
     centroids, normals, _ = face_geometry(mesh_part.vertices, mesh_part.faces[faces])
     rot, origin = features.frame(centroids)
     transform = np.eye(4)
     transform[:3, :3] = rot
     transform[:3, 3] = -rot @ origin
     return centroids, normals, transform
+
+
+def axis_angles(transform, normals, axes):
+    """Each clamp's angle (degrees, ``(n,)``) between the gripper's axis and the part's
+    normal moved by ``transform`` (part -> gripper), sign-free (a clamp grips both faces)."""
+    r = np.asarray(transform, float)[:3, :3]
+    return np.array([_axis_angle_deg(r @ normals[k], axes[k]) for k in range(len(axes))])
+
+
+def in_cone(transform, normals, axes, cone):
+    """Whether every clamp axis is within the friction cone (``cone`` degrees) of the
+    part's normal under ``transform`` (the re-check's own test, :func:`verify`)."""
+    return bool((axis_angles(transform, normals, axes) <= cone + CONE_SLACK_DEG).all())
+
+
+def fit(points, normals, contacts, axes, grasp_frame, cone):
+    """A placement's transform (part -> gripper) and how it was found.
+
+    ``"best"``: the best rigid fit of all n contacts onto the gripper's
+    (:func:`pipeline.core.geometry.rigid_fit`, least squares), when it keeps every clamp
+    axis in the friction cone. Otherwise ``"turned"``: the rotation turned from the best
+    fit toward ``grasp_frame``'s (the transform of the grasp frame, the frame in which the
+    join tested the cone) along the shortest way, ``R(s) = R_best exp(s log(R_best^T
+    R_frame))``, by the least ``s = k / TURN_STEPS`` that keeps every axis in the cone;
+    the translation keeps the contacts' centroid on the gripper's (both transforms do).
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float
+        The part's labelled contacts and normals, part coordinates.
+    contacts, axes : (n, 3) float
+        The gripper's.
+    grasp_frame : (4, 4) float
+    cone : float
+        The friction cone's half-angle, degrees.
+
+    Returns
+    -------
+    transform : (4, 4) float64
+    how : str
+        ``"best"`` or ``"turned"``.
+    """
+    best = rigid_fit(contacts, points)
+    if in_cone(best, normals, axes, cone):
+        return best, "best"
+    turn = Slerp([0.0, 1.0], Rotation.from_matrix([best[:3, :3], np.asarray(grasp_frame, float)[:3, :3]]))
+    centre_p, centre_g = np.asarray(points, float).mean(axis=0), np.asarray(contacts, float).mean(axis=0)
+    for k in range(1, TURN_STEPS):
+        t = np.eye(4)
+        t[:3, :3] = turn(k / TURN_STEPS).as_matrix()
+        t[:3, 3] = centre_g - t[:3, :3] @ centre_p
+        if in_cone(t, normals, axes, cone):
+            return t, "turned"
+    return np.asarray(grasp_frame, float), "turned"
 
 
 def approach_directions(part, points, normals):
@@ -189,7 +252,7 @@ def deflection_table(doc, evaluator):
     grasp, part, xyz, u, w = [], [], [np.empty((0, 3))], [np.empty((0, 3))], [np.empty(0)]
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
-            field = evaluator.deflections[(name, tuple(pl["faces"]))]
+            field = evaluator.deflections[physics.placement_key(name, pl["faces"], pl["transform"])]
             xyz.append(field["points"])
             u.append(field["u"])
             w.append(field["w"])
@@ -212,7 +275,7 @@ def write_decks(doc, evaluator, folder):
     written = 0
     for gi, g in enumerate(doc["grasps"]):
         for name, pl in g["placements"].items():
-            deck = evaluator.decks.get((name, tuple(pl["faces"])))
+            deck = evaluator.decks.get(physics.placement_key(name, pl["faces"], pl["transform"]))
             if deck is not None:
                 (folder / f"grasp-{gi}").mkdir(exist_ok=True)
                 store.write_text(deck, folder / f"grasp-{gi}" / f"{store.part_name(name)}.inp")
@@ -241,6 +304,7 @@ def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=
         position error; :mod:`pipeline.design.physics`); a new one when None.
     """
     evaluator = evaluator or physics.Evaluator(cfg)
+    cone = rule.cone_deg(cfg)
     grasps, jobs = [], []          # jobs: (placement, evaluate's arguments), solved together below
     for g in chosen["grasps"]:
         ref_part, ref_cand = g["part"], g["candidate"]
@@ -258,17 +322,21 @@ def build(chosen, cand_rows, match_rows, loaded, cfg, own_windows=(), evaluator=
                 canonical, _, level = cand_rows[(name, mc)]
                 faces = features.relabel(canonical, mv)
             p, n, t = placement(loaded[name], faces)
+            how = "best"       # the reference part's grasp frame is the gripper's: no error at all
+            if name != ref_part:
+                t, how = fit(p, n, contacts, axes, t, cone)
             moved = (t[:3, :3] @ p.T).T + t[:3, 3]
             d_g, d_p = _pair_distances(contacts), _pair_distances(moved)
             places[name] = {
                 "window_source": "descent" if level > 0 else "own" if name in own_windows else "family",
                 "level": int(level),
                 "transform": t.tolist(),
+                "fit": how,
                 "points": p.tolist(),
                 "normals": n.tolist(),
                 "faces": [int(f) for f in faces],
                 "distance_error": ((d_p - d_g) / d_g).tolist(),
-                "axis_angle_deg": [_axis_angle_deg(t[:3, :3] @ n[k], axes[k]) for k in range(len(faces))],
+                "axis_angle_deg": axis_angles(t, n, axes).tolist(),
             }
             jobs.append((places[name], (loaded[name], p, n, faces, t, contacts)))
             quality[name] = float(q)
@@ -336,17 +404,20 @@ def verify(design, sources, cfg):
             if err.max() > tol + eps:
                 raise VerificationError(
                     f"{where}: a contact distance is off by {err.max():.2%} (tolerance {tol:.0%})")
+            placed, best = placed_errors(t, contacts, pts), position_error(contacts, pts)
+            if pl.get("fit", "best") == "best" and placed.max() > best.max() + FIT_SLACK_MM:
+                raise VerificationError(f"{where}: the placement puts a contact {placed.max():.3f} mm off the "
+                                        f"gripper's, the best rigid fit {best.max():.3f} mm")
             if pos_tol > 0:
-                off = position_error(contacts, moved).max()
+                off = (placed if pl.get("fit", "best") == "best" else best).max()
                 if off > pos_tol * (1 + 1e-9):
-                    raise VerificationError(f"{where}: a contact is {off:.3f} mm off the gripper's after the best "
-                                            f"rigid alignment (matches.position_tolerance_mm = {pos_tol})")
+                    raise VerificationError(f"{where}: a contact is {off:.3f} mm off the gripper's "
+                                            f"(matches.position_tolerance_mm = {pos_tol})")
             if len(faces) != len(contacts) or len(pts) != len(contacts):
                 raise VerificationError(f"{where}: {len(faces)} faces and {len(pts)} points for "
                                         f"{len(contacts)} clamps")
-            for k in range(len(contacts)):
-                ang = _axis_angle_deg(r @ nrm[k], axes[k])
-                if ang > cone + 1e-7:
+            for k, ang in enumerate(axis_angles(t, nrm, axes)):
+                if ang > cone + CONE_SLACK_DEG:
                     raise VerificationError(
                         f"{where}: clamp {k} axis is {ang:.2f} deg off (friction cone {cone:.2f} deg)")
             checked += 1

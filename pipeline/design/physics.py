@@ -30,8 +30,8 @@ labelled contacts ``points, normals : (n, 3) float`` in part coordinates.
   best-fit plane (:class:`Plate`, with its limits on sheets that are not flat), and the
   fallback without ``ccx``.
 * **position error**: per clamp, the distance between the gripper's contact and the
-  part's after the best-fit rigid motion (Kabsch) of the part's contacts onto the
-  gripper's (:func:`pipeline.core.geometry.position_error`).
+  part's as the placement puts it (its transform: the best rigid fit of all n contacts,
+  :func:`pipeline.design.gripper.fit`; :func:`pipeline.core.geometry.placed_errors`).
 """
 import math
 import os
@@ -44,7 +44,7 @@ from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
-from ..core.geometry import face_geometry, position_error
+from ..core.geometry import face_geometry, placed_errors
 from . import shell
 
 G = 9.80665                 # m/s^2
@@ -352,6 +352,12 @@ class Plate:
 RANK_SIGN = {"epsilon": 1.0, "sag": -1.0, "load": 1.0}    # larger is better after the sign
 
 
+def placement_key(name, faces, transform):
+    """The key of one placement's physics: the part, its labelled faces and the transform
+    (part -> gripper; the loads and the sag follow the gripper's z)."""
+    return name, tuple(int(f) for f in faces), np.asarray(transform, np.float64).tobytes()
+
+
 class Evaluator:
     """The physics of placements, with each part's mass properties, plate and shell built
     once.
@@ -362,8 +368,8 @@ class Evaluator:
     shell solves in parallel, ``workers`` ccx processes at a time. ``only`` (``epsilon``, ``load`` or
     ``sag``: what a rank compares) computes that value alone. ``seconds`` is the time spent
     in it, ``placements`` the number computed (a placement met again is not recomputed),
-    ``deflections[(part, faces)]`` the sag field (``points (m, 3)``, ``w (m,)`` and
-    ``u (m, 3)``), ``decks[(part, faces)]`` the CalculiX input of each shell solve (with
+    ``deflections[key]`` the sag field (``points (m, 3)``, ``w (m,)`` and
+    ``u (m, 3)``; ``key`` is :func:`placement_key`), ``decks[key]`` the CalculiX input of each shell solve (with
     ``keep_decks``), ``notes`` what the run should warn about once. The solver runs in
     temporary folders under ``workdir`` (the system's when None).
     """
@@ -404,7 +410,7 @@ class Evaluator:
         t0 = time.perf_counter()
         keys, todo = [], {}
         for part, points, normals, faces, transform, gripper in jobs:
-            key = (part.name, tuple(int(f) for f in faces))
+            key = placement_key(part.name, faces, transform)
             keys.append(key)
             if key not in self._memo and key not in todo:
                 todo[key] = (part, np.asarray(points, float), np.asarray(normals, float), faces, transform)
@@ -417,8 +423,7 @@ class Evaluator:
         outs = []
         for key, (part, points, normals, faces, transform, gripper) in zip(keys, jobs):
             out = dict(self._memo[key])
-            out["position_error_mm"] = position_error(np.asarray(gripper, float),
-                                                      np.asarray(points, float)).tolist()
+            out["position_error_mm"] = placed_errors(transform, gripper, points).tolist()
             outs.append(out)
         self.seconds += time.perf_counter() - t0
         return outs

@@ -365,11 +365,11 @@ def _prepare(con, p, log, refs_are_members=False, ref_bins=ALL_BINS, key_members
     t0 = time.perf_counter()
     register_functions(con)
     sql.script(con, "match/00_macros")
-    n_members = sql.materialise(con, "match/01_members")
+    n_members = sql.materialise(con, "match/01_members", {"pos_tol": p["pos_tol"]})
     if refs_are_members:
         con.execute("create or replace temp view ref_features as select * from members").fetchall()
     sql.materialise(con, "match/02_sub_cells")
-    n_refs = sql.materialise(con, "match/03_refs", {"tol": p["tol"], "u": p["u"],
+    n_refs = sql.materialise(con, "match/03_refs", {"tol": p["tol"], "u": p["u"], "pos_tol": p["pos_tol"],
                                                             "from_lo": ref_bins[0], "from_hi": ref_bins[1]})
     n_groups = sql.materialise(con, "match/04_groups", {"tol": p["tol"], "pos_tol": p["pos_tol"]})
     sql.materialise(con, "match/05_group_cells", {"span": p["span"]})

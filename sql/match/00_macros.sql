@@ -17,12 +17,25 @@
 -- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
 -- when there is none).
 -- exact_match: the whole exact test of member m against reference r (grasp_match, further_match and
--- position_ok): the one test every step that proves a match uses.
+-- position_ok): the one test every step that proves a match uses. A case, not an and: DuckDB may
+-- evaluate the terms of an and in any order, and position_ok, costly, must see only the pairs
+-- that pass the others (brackets3 at 15 mm: 9.7M pairs through position_error as an and, 8.5k as a case).
 -- position_ok: the contacts' position error (position_error, a function the Python layer
 -- registers: the largest contact distance after the best rigid alignment, mm) within
 -- pos_tol, always true when pos_tol is 0 (matches.position_tolerance_mm off), and then
 -- position_error is never called. Two contacts each within e of their partners are at a
 -- distance within 2 e of theirs, so a side more than 2 pos_tol off fails first (a scalar).
+-- For 3 clamps position_ok needs no function: the three sides fix each triangle in its
+-- plane (contact 0 at the origin, 1 at (side_2, 0), 2 at (tri_x, tri_y) above the x axis),
+-- and the best rigid motion of one coplanar triangle onto another keeps the plane: it is
+-- the best turn of the centred member onto the centred reference in that plane, of the
+-- member as it is or mirrored (y -> -y), whichever leaves the smaller sum of squares
+-- (2-D Procrustes: the turn's cosine and sine are tri_dot and -tri_cross over tri_turn, the
+-- centred sums of dot and cross products and their norm). tri_plane_e2 is the largest
+-- squared contact error after it (tri_e2: one contact's, from the centred coordinates
+-- tri_cx_k, tri_cy_k). Contact 2's coordinates are columns of members, refs and lists,
+-- plane_x and plane_y (null for n >= 4 and with the tolerance off), computed once per row:
+-- as macro arguments they would be recomputed at every use.
 -- range_low / range_high: a side's match range, [s (1 - tol), s (1 + tol)], narrowed to
 -- s -+ 2 pos_tol when the position tolerance is on and tighter.
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
@@ -63,11 +76,44 @@ create or replace temp macro further_error(r_dist, m_dist) as
 create or replace temp macro further_cos(r_polar, r_azimuth, m_polar, m_azimuth) as
     coalesce(list_min(list_transform(range(1, len(r_polar) + 1),
                                      lambda k: axis_cos(r_polar[k], r_azimuth[k], m_polar[k], m_azimuth[k]))), 1.0);
+create or replace temp macro tri_x(s0, s1, s2) as (s2 * s2 + s1 * s1 - s0 * s0) / (2 * s2);
+create or replace temp macro tri_y(s0, s1, s2) as sqrt(greatest(s1 * s1 - tri_x(s0, s1, s2) ^ 2, 0.0));
+create or replace temp macro tri_dot(p2, px, py, q2, qx, qy) as
+    p2 * q2 + px * qx + py * qy - ((p2 + px) * (q2 + qx) + py * qy) / 3;
+create or replace temp macro tri_cross(p2, px, py, q2, qx, qy) as
+    px * qy - py * qx - ((p2 + px) * qy - py * (q2 + qx)) / 3;
+create or replace temp macro tri_turn(p2, px, py, q2, qx, qy) as
+    sqrt(tri_dot(p2, px, py, q2, qx, qy) ^ 2 + tri_cross(p2, px, py, q2, qx, qy) ^ 2);
+create or replace temp macro tri_cx_0(p2, px) as -(p2 + px) / 3;
+create or replace temp macro tri_cx_1(p2, px) as (2 * p2 - px) / 3;
+create or replace temp macro tri_cx_2(p2, px) as (2 * px - p2) / 3;
+create or replace temp macro tri_cy_01(py) as -py / 3;
+create or replace temp macro tri_cy_2(py) as 2 * py / 3;
+create or replace temp macro tri_e2(ux, uy, vx, vy, d, c, rho) as
+    ux * ux + uy * uy + vx * vx + vy * vy - 2 * (d * (ux * vx + uy * vy) + c * (ux * vy - uy * vx)) / rho;
+create or replace temp macro tri_fit_e2(p2, px, py, q2, qx, qy) as
+    greatest(tri_e2(tri_cx_0(p2, px), tri_cy_01(py), tri_cx_0(q2, qx), tri_cy_01(qy),
+                    tri_dot(p2, px, py, q2, qx, qy), tri_cross(p2, px, py, q2, qx, qy), tri_turn(p2, px, py, q2, qx, qy)),
+             tri_e2(tri_cx_1(p2, px), tri_cy_01(py), tri_cx_1(q2, qx), tri_cy_01(qy),
+                    tri_dot(p2, px, py, q2, qx, qy), tri_cross(p2, px, py, q2, qx, qy), tri_turn(p2, px, py, q2, qx, qy)),
+             tri_e2(tri_cx_2(p2, px), tri_cy_2(py), tri_cx_2(q2, qx), tri_cy_2(qy),
+                    tri_dot(p2, px, py, q2, qx, qy), tri_cross(p2, px, py, q2, qx, qy), tri_turn(p2, px, py, q2, qx, qy)));
+create or replace temp macro tri_plane_e2(p2, px, py, q2, qx, qy) as
+    case when tri_turn(p2, px, py, q2, qx, qy) >= tri_turn(p2, px, py, q2, qx, -qy)
+         then tri_fit_e2(p2, px, py, q2, qx, qy)
+         else tri_fit_e2(p2, px, py, q2, qx, -qy) end;
+create or replace temp macro plane_x(side_0, side_1, side_2, further_dist, pos_tol) as
+    case when pos_tol > 0 and further_dist is null then tri_x(side_0, side_1, side_2) end;
+create or replace temp macro plane_y(side_0, side_1, side_2, further_dist, pos_tol) as
+    case when pos_tol > 0 and further_dist is null then tri_y(side_0, side_1, side_2) end;
 create or replace temp macro position_ok(
-        r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height, pos_tol) as
+        r_side_0, r_side_1, r_side_2, r_dist, r_height, r_plane_x, r_plane_y,
+        m_side_0, m_side_1, m_side_2, m_dist, m_height, m_plane_x, m_plane_y, pos_tol) as
     case when pos_tol <= 0 then true
          when abs(m_side_0 - r_side_0) > 2 * pos_tol or abs(m_side_1 - r_side_1) > 2 * pos_tol
               or abs(m_side_2 - r_side_2) > 2 * pos_tol then false
+         when r_dist is null
+         then tri_plane_e2(r_side_2, r_plane_x, r_plane_y, m_side_2, m_plane_x, m_plane_y) <= pos_tol * pos_tol
          else position_error(r_side_0, r_side_1, r_side_2, r_dist, r_height,
                              m_side_0, m_side_1, m_side_2, m_dist, m_height) <= pos_tol end;
 create or replace temp macro range_low(side, tol, pos_tol) as
@@ -76,16 +122,18 @@ create or replace temp macro range_high(side, tol, pos_tol) as
     case when pos_tol > 0 then least(side * (1 + tol), side + 2 * pos_tol) else side * (1 + tol) end;
 create or replace temp macro exact_match(
         r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
-        r_dist, r_chirality, r_polar, r_azimuth, r_height,
+        r_dist, r_chirality, r_polar, r_azimuth, r_height, r_plane_x, r_plane_y,
         m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
-        m_dist, m_chirality, m_polar, m_azimuth, m_height,
+        m_dist, m_chirality, m_polar, m_azimuth, m_height, m_plane_x, m_plane_y,
         tol, cos_cone, pos_tol) as
-    grasp_match(r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
-                m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
-                tol, cos_cone)
-    and further_match(r_dist, r_chirality, r_polar, r_azimuth, m_dist, m_chirality, m_polar, m_azimuth, tol, cos_cone)
-    and position_ok(r_side_0, r_side_1, r_side_2, r_dist, r_height, m_side_0, m_side_1, m_side_2, m_dist, m_height,
-                    pos_tol);
+    case when grasp_match(r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1,
+                          r_polar_2, r_azimuth_2, m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0,
+                          m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2, tol, cos_cone)
+              and further_match(r_dist, r_chirality, r_polar, r_azimuth, m_dist, m_chirality, m_polar, m_azimuth,
+                                tol, cos_cone)
+         then position_ok(r_side_0, r_side_1, r_side_2, r_dist, r_height, r_plane_x, r_plane_y,
+                          m_side_0, m_side_1, m_side_2, m_dist, m_height, m_plane_x, m_plane_y, pos_tol)
+         else false end;
 -- distance_key: a grasp's C(n, 2) contact distances sorted, largest first: the same for
 -- every labelling of its contacts (n >= 4 clamps, sql/match/distance_key/).
 create or replace temp macro distance_key(side_0, side_1, side_2, further_dist) as

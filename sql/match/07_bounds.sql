@@ -10,9 +10,9 @@ select
     t.core_top,
     coalesce(exact_match(
         r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
-        r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height,
+        r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height, r.plane_x, r.plane_y,
         k.side_0, k.side_1, k.side_2, k.polar_0, k.azimuth_0, k.polar_1, k.azimuth_1, k.polar_2, k.azimuth_2,
-        k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth, k.further_height,
+        k.further_dist, k.further_chirality, k.further_polar, k.further_azimuth, k.further_height, k.plane_x, k.plane_y,
         $tol, $cos_cone, $pos_tol), false) as core_match,
     k.q as core_q
 from refs as r

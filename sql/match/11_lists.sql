@@ -37,6 +37,7 @@ select
     m.member_order,
     m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
     m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_height, m.further_sum,
+    m.plane_x, m.plane_y,
     row_number() over (partition by c.group_id, c.match_part order by m.member_order) as list_rank
 from useful as c
 join members as m

@@ -18,8 +18,8 @@ join cell_members as m
     on m.cell_id = o.cell_id and m.cell_rank = k.range
 where exact_match(
     r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
-    r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height,
+    r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height, r.plane_x, r.plane_y,
     m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
-    m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_height,
+    m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_height, null, null,
     $tol, $cos_cone, $pos_tol)
 group by all
