@@ -9,7 +9,8 @@ The data flow, top to bottom, one sub-package per group of stages:
     output/   report (figures, viewer); session (SQL), api    (stage 8, reading a run)
     core/     errors, config, store, progress, geometry, rule, sql, spread
 
-:mod:`pipeline.run` is the table of stages (:data:`pipeline.run.STAGES`), :mod:`pipeline.cli`
+:mod:`pipeline.run` is the table of stages (:data:`pipeline.run.STAGES`), :mod:`pipeline.clamps_search`
+the loop that runs it once per number of clamps (``candidates.clamps = "auto"``), :mod:`pipeline.cli`
 the ``smcog`` command, :mod:`pipeline.batch` the nightly and :mod:`pipeline.cluster` Ray.
 Imports flow one way: cli, batch -> run -> output -> design -> join -> search -> mesh -> core
 (``tests/test_architecture.py`` checks it).

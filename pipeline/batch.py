@@ -14,7 +14,7 @@ import traceback
 from pathlib import Path
 
 from . import run
-from .core import store
+from .core import config, store
 from .core.errors import InputError, VerificationError
 from .core.progress import StderrLog
 from .mesh import parts
@@ -49,7 +49,8 @@ def out_folder(out, folder):
 
 
 def _row(folder, out, cfg):
-    return {"family": folder.name, "parts": 0, "clamps": cfg["candidates"]["clamps"], "status": "failed",
+    clamps = cfg["candidates"]["clamps"]
+    return {"family": folder.name, "parts": 0, "clamps": None if clamps == config.AUTO else clamps, "status": "failed",
             "grasps": 0, "common": False, "search": None, "seconds": 0.0, "error": None, "out": str(out)}
 
 
@@ -60,6 +61,7 @@ def run_family(folder, out, cfg, log):
     try:
         row["parts"] = len(parts.discover(folder))
         result = run.run(folder, out, cfg, log=lambda m: log(f"{folder.name}: {m}"))
+        row["clamps"] = result["clamps"]          # the chosen n with candidates.clamps = auto
         row["grasps"] = result["grasps"]
         row["common"] = bool(result["common"])
         row["search"] = search_depth(result.get("descent") or {})

@@ -16,7 +16,9 @@ EXIT = (
         "(a lock, `<run>/.lock`) and a Ray cluster that cannot be reached (nothing is written)"),
     (3, "the run completed but no one grasp serves every part: the design is then the verified minimum "
         "cover, several grippers, or nothing when a part has no grasp (with the descent on: none down to "
-        "its floor or its budget, which the log and `run.json` say)"),
+        "its floor or its budget, which the log and `run.json` say); with `candidates.clamps = auto`, also "
+        "no number of clamps whose design meets the targets (one line naming the part that fails, the best "
+        "n and its sag)"),
     (4, "a design failed its verification"),
     (5, "an output could not be written (disk full, permissions); finished stages are kept"),
     (6, "the join needed more than its memory limit `matches.memory_gib` (one line naming the stage, the limit "
@@ -96,6 +98,13 @@ def describe(result, out):
         from .join import descent
         lines.append(f"  descent below the window: {len(d['levels'])} levels led by {d['leader']}, down to "
                      f"Q = {d['lowest_q']:.4g}; {descent.verdict(d)}")
+    search = result.get("clamps_search")
+    if search:
+        for r in search["tried"]:
+            lines.append(f"  clamps search: n = {r['clamps']} {r['status']}" + (f": {r['reason']}" if r["reason"] else
+                         f" (largest sag {r['largest_sag_mm']:.3g} mm, least safety factor "
+                         f"{r['least_safety_factor']:.3g})") + (" <- the design" if r["clamps"] == search["chosen"]
+                                                                else ""))
     w = result["window"]
     lines.append(f"  window Q_min = {w['q_min']:.4f}, Q_max = {w['q_max']:.4f}; "
                  f"candidates {sum(result['candidates'].values()):,}; "
@@ -153,6 +162,13 @@ def _run(args):
         if cluster is not None:
             cluster.close()
     print(describe(result, out))
+    search = result.get("clamps_search")
+    if search and not search["met"]:
+        best = next(r for r in search["tried"] if r["clamps"] == search["chosen"])
+        sag = "no sag" if best["largest_sag_mm"] is None else f"largest sag {best['largest_sag_mm']:.3g} mm"
+        print(f"clamps search: no n from 3 to {search['max_clamps']} meets the targets; the best is n = "
+              f"{best['clamps']} ({sag}): {best['reason']}", file=sys.stderr)
+        return 3
     return 0 if result["common"] else 3
 
 

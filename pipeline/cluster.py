@@ -125,6 +125,12 @@ class Cluster:
         self.work = None
         self._task = self.ray.remote(num_cpus=1, max_retries=RETRIES)(_call)
 
+    @property
+    def reconnect(self):
+        """A picklable call that connects another process to the same cluster (a
+        :class:`Cluster` at the same address): the clamps search's child runs."""
+        return functools.partial(Cluster, self.address, quiet=self.quiet)
+
     def close(self):
         """Disconnect this process from the cluster (the cluster keeps running)."""
         shutdown()

@@ -24,6 +24,8 @@
     out/design.glb, out/design.step          the design for other tools (pipeline.design.export)
     out/run.json                             per-stage seconds, counts, peak RSS
     out/manifest.json                        completed stages and their input keys
+    out/clamps-<n>/                          with candidates.clamps = auto: each n's run
+                                             (pipeline.clamps_search); out shows the chosen one
 
 The pipeline is the table :data:`STAGES`: each stage declares its name, the stages it
 needs and its outputs; the config keys it reads are the schema's
@@ -50,6 +52,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from . import clamps_search
 from .core import config, generations, sql, store
 from .core.errors import InputError, MemoryLimitError
 from .core.spread import Serial
@@ -415,7 +418,8 @@ def _result(ctx):
                     "design_seconds": ctx.physics_seconds,
                     "note": "physics (epsilon, clamp loads, sag, position error) is computed for every "
                             "placement of the design's grasps; cover.rank other than q also computes it for "
-                            "the top cover.physics_top common grasps by worst-part q, not for every candidate"},
+                            "the top cover.physics_top (cover.targets_top for targets) grasps by worst-part q, not "
+                            "for every candidate"},
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
         "descent": ctx.descent,
@@ -470,6 +474,8 @@ def run(parts_dir, out, cfg, log=print, cluster=None):
     """Run every stage; return the run summary (also written to ``out/run.json``).
 
     The run folder is locked for the whole run: a second run on it refuses to start.
+    With ``candidates.clamps = "auto"`` it is the clamps search (:mod:`pipeline.clamps_search`):
+    a run per n into ``out/clamps-<n>``, and ``out`` shows the chosen one.
     With ``cluster`` (:class:`pipeline.cluster.Cluster`) the per-part work and the join
     run on a Ray cluster (the same outputs); ``out`` must be on a path its nodes see.
 
@@ -498,6 +504,8 @@ def run(parts_dir, out, cfg, log=print, cluster=None):
         lock.write(str(os.getpid()))
         lock.flush()
         try:
+            if cfg["candidates"]["clamps"] == config.AUTO:
+                return clamps_search.search(parts_dir, out, cfg, log, run, cluster)
             return _run(parts_dir, files, out, cfg, log, cluster)
         except duckdb.OutOfMemoryException as e:
             shutil.rmtree(out / ".spill", ignore_errors=True)

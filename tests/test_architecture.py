@@ -1,5 +1,5 @@
 """The house: every module of the pipeline imports only its own layer or the layers below
-it (cli, batch -> run -> output -> design -> join -> search -> mesh -> core; the design
+it (cli, batch -> run (the stage table and the clamps search around it) -> output -> design -> join -> search -> mesh -> core; the design
 stage's re-check of every placement from the meshes is design -> mesh, with the flow),
 there is no import cycle, and every SQL file but a macro file creates the table it is
 named after."""
@@ -15,6 +15,7 @@ PIPELINE = Path(__file__).resolve().parent.parent / "pipeline"
 # lowest first; a module may import its own layer and any layer before it
 LAYERS = ["core", "mesh", "search", "join", "design", "output", "run", "top"]
 TOP = {"cli", "batch", "cluster", "__main__", "__init__"}
+RUN = {"run", "clamps_search"}       # the stage table, and the clamps search that runs it once per n
 
 
 def _module(path):
@@ -31,7 +32,7 @@ def _layer(module):
         return "top"
     if parts[1] in LAYERS:
         return parts[1]
-    return "run" if parts[1] == "run" else "top"
+    return "run" if parts[1] in RUN else "top"
 
 
 def _imports(path):
@@ -90,7 +91,7 @@ def test_the_layers_are_the_packages():
     assert {p.name for p in PIPELINE.iterdir() if p.is_dir() and (p / "__init__.py").exists()} == \
         set(LAYERS) - {"run", "top"}
     top = {p.stem for p in PIPELINE.glob("*.py")}
-    assert top == TOP | {"run"}, f"modules at the top of pipeline/: {sorted(top)}"
+    assert top == TOP | RUN, f"modules at the top of pipeline/: {sorted(top)}"
 
 
 SQL_FILES = sorted(p for p in sql.SQL_DIR.rglob("*.sql") if not p.name.endswith("_macros.sql"))

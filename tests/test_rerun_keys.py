@@ -30,6 +30,8 @@ OTHER = {
     "descent.seconds": 100.0,
     "descent.candidates": 1000,
     "candidates.clamps": 4,
+    "candidates.max_clamps": 4,
+    "candidates.clamps_seconds": 100.0,
     "candidates.min_clamp_spacing": 60.0,
     "candidates.min_height_ratio": 0.1,
     "candidates.max_memory_gib": 5.0,
@@ -41,6 +43,7 @@ OTHER = {
     "matches.position_tolerance_mm": 20.0,
     "cover.rank": "epsilon",
     "cover.physics_top": 3,
+    "cover.targets_top": 3,
     "physics.cone_edges": 6,
     "physics.acceleration_g": 0.5,
     "physics.clamp_force_n": 300.0,
@@ -49,6 +52,8 @@ OTHER = {
     "physics.nonlinear": True,
     "physics.shell_refine": 1,
     "physics.solver_timeout_s": 0.001,
+    "physics.max_sag_mm": 5.0,
+    "physics.min_safety_factor": 3.0,
     "physics.youngs_modulus_gpa": 70.0,
     "physics.poisson": 0.33,
     "physics.density_kg_m3": 2700.0,
@@ -108,8 +113,10 @@ def test_rerun_with_a_key_changed_equals_a_fresh_run(example_family, base_run, t
 
 def test_every_config_key_is_read_by_a_stage():
     """The family key (the last stage's) covers the config only through the stages' keys,
-    so every key must be declared by some stage of the table."""
+    so every key must be declared by some stage of the table, or be the clamps search's
+    (candidates.clamps = auto), which runs every stage once per n with those keys fixed."""
     declared = {k for s in run.STAGES for k in s.keys}
     for section, values in config.DEFAULTS.items():
         for name in values:
-            assert section in declared or f"{section}.{name}" in declared, f"no stage reads {section}.{name}"
+            key = f"{section}.{name}"
+            assert key in declared or config.KEYS[key].stages == ("search",), f"no stage reads {key}"

@@ -22,6 +22,7 @@ from .errors import InputError
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}   # mesh units -> mm
 MEASURES = {"paper": 0, "trace": 1}                         # quality.measure -> the kernels' code
 MAX_CLAMPS = 6
+AUTO = "auto"                                               # candidates.clamps: the clamps search
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,14 @@ SCHEMA = (
     _k("quality.sample_size", 1000000, "int", "random n-subsets for the sampled histogram and the pruning seeds",
        "quality", lo=1000),
     _k("quality.seed", 0, "int", "random seed of the sample (results do not depend on it)", "quality"),
-    _k("candidates.clamps", 3, "int", "clamps per grasp, n (see clamps.md)", "quality", lo=3, hi=MAX_CLAMPS),
+    _k("candidates.clamps", 3, "int", "clamps per grasp, n (see clamps.md); `auto`: the least n from 3 to "
+       "candidates.max_clamps whose design meets physics.max_sag_mm and physics.min_safety_factor on every part "
+       "(the clamps search, clamps.md)", "quality", lo=3, hi=MAX_CLAMPS),
+    _k("candidates.max_clamps", MAX_CLAMPS, "int", "with candidates.clamps = auto: the largest n the clamps search "
+       "tries", "search", lo=3, hi=MAX_CLAMPS),
+    _k("candidates.clamps_seconds", 1800.0, "float", "with candidates.clamps = auto: the time one n's run may take "
+       "(s); past it that run is stopped where it is (a rerun resumes it) and the search ends with the best design "
+       "so far", "search", lo=0, lo_open=True),
     _k("candidates.min_clamp_spacing", 50.0, "float", "mm between any two clamps (paper: 0)", "quality", lo=0),
     _k("candidates.min_height_ratio", 0.05, "float", "reject near-collinear grasps: height over the longest side "
        "(n >= 4: the best-conditioned triple of the grasp decides)", "quality", lo=0, hi=0.86),
@@ -107,9 +115,14 @@ SCHEMA = (
     _k("cover.rank", "q", "choice", "how the cover compares the grasps it may choose", "matches cover",
        choices={"q": "the paper: the best worst-part VBQM",
                 "epsilon": "the best worst-part epsilon (physics.md)",
-                "sag": "the least largest sag", "load": "the best least safety factor"}),
+                "sag": "the least largest sag", "load": "the best least safety factor",
+                "targets": "the grasps that meet physics.max_sag_mm and physics.min_safety_factor on every part "
+                           "first, by worst-part q (the first of the top by q that meets both wins)"}),
     _k("cover.physics_top", 200, "int", "with a rank other than q: the physics is computed for this many grasps, "
        "the top by worst-part q", "matches cover", lo=1, hi=100000),
+    _k("cover.targets_top", 10, "int", "with cover.rank = targets: at most this many grasps get their physics (a "
+       "shell solve per part costs seconds), the top by worst-part q, in that order until one meets both targets",
+       "matches cover", lo=1, hi=100000),
     _k("verify.surface_tolerance", 1e-6, "float", "contact-on-surface check, as a fraction of the part size",
        "design", lo=0, lo_open=True),
     _k("physics.cone_edges", 8, "int", "edges of each linearised friction cone", "cover design", lo=3, hi=64),
@@ -129,6 +142,10 @@ SCHEMA = (
        "cover design", lo=0, hi=3),
     _k("physics.solver_timeout_s", 120.0, "float", "time limit of one shell solve (s); past it the placement's "
        "sag is null with the reason", "cover design", lo=0, lo_open=True),
+    _k("physics.max_sag_mm", 10.0, "float", "the targets (cover.rank = targets, candidates.clamps = auto): the "
+       "largest sag a placement may have (mm; why 10: physics.md)", "cover", lo=0, lo_open=True),
+    _k("physics.min_safety_factor", 2.0, "float", "the targets: the least safety factor a placement may have "
+       "(physics.clamp_force_n over its largest clamp load; why 2: physics.md)", "cover", lo=0, lo_open=True),
     _k("physics.youngs_modulus_gpa", 210.0, "float", "E of the sheet (steel)", "cover design", lo=0, lo_open=True),
     _k("physics.poisson", 0.3, "float", "Poisson's ratio", "cover design", lo=0, hi=0.49),
     _k("physics.density_kg_m3", 7850.0, "float", "density (mass = area x thickness x density)", "cover design",
@@ -167,6 +184,8 @@ def _renamed(where, name):
 
 
 def _coerce(text, key, item):
+    if key.name == "candidates.clamps" and text == AUTO:
+        return AUTO
     if key.kind == "bool":
         if text.lower() in ("true", "1", "yes"):
             return True
@@ -279,9 +298,12 @@ def _check(key, v):
         if v not in key.choices:
             raise InputError(f"{where}: expected {_choices_text(key.choices)}")
     elif key.name == "candidates.clamps":
+        if v == AUTO:
+            return
         if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or not key.lo <= v <= key.hi:
             raise InputError(f"{where}: expected a whole number of clamps from {key.lo} to {key.hi} (the cost "
-                             "of the window grows as C(k, n) in the band's k triangles)")
+                             "of the window grows as C(k, n) in the band's k triangles), or \"auto\" (the clamps "
+                             "search)")
     else:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise InputError(f"{where}: expected a number")
@@ -297,8 +319,16 @@ def validate(cfg):
     for key in SCHEMA:
         _check(key, cfg[key.section][key.key])
     for key in SCHEMA:
-        if key.kind == "int":
+        if key.kind == "int" and cfg[key.section][key.key] != AUTO:
             cfg[key.section][key.key] = int(cfg[key.section][key.key])
+
+
+def rank_top(cfg):
+    """How many grasps the cover's rank compares at most (pipeline.design.rank): none
+    beyond the best by q for ``q``; ``cover.targets_top`` for ``targets``;
+    ``cover.physics_top`` otherwise."""
+    rank = cfg["cover"]["rank"]
+    return 1 if rank == "q" else int(cfg["cover"]["targets_top" if rank == "targets" else "physics_top"])
 
 
 def digest(cfg):
@@ -314,6 +344,8 @@ def _range_text(key):
     if key.kind == "zones":
         return "a list of tables"
     parts = []
+    if key.name == "candidates.clamps":
+        return f"{key.lo:g} to {key.hi:g}, `{AUTO}`"
     if key.lo is not None:
         parts.append(f"{'>' if key.lo_open else '>='} {key.lo:g}")
     if key.hi is not None:
@@ -339,7 +371,9 @@ def markdown():
              "A run reads `configs/default.toml` (or `--config FILE`) and `--set section.key=value` overrides "
              "on top of the defaults below. `configs/paper.toml` reproduces the paper (eq. 2, beta = 2e6, no "
              "clamp spacing, m = 5, the single window); `configs/default.toml` is for real grippers.", "",
-             "*Read by* names the stages whose cache key holds the key: changing it recomputes those stages "
+             "*Read by* names the stages whose cache key holds the key (`search`: the clamps search alone, "
+             "`candidates.clamps = auto`, which runs every stage once per n; clamps.md): changing it recomputes "
+             "those stages "
              "and every later one (see pipeline.md).", ""]
     for section in DEFAULTS:
         lines += [f"## [{section}]", "", "| key | default | type | range | read by | meaning |",

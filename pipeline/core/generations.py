@@ -179,6 +179,22 @@ def commit(out, gen):
     clean(out)
 
 
+def publish(out, src, write):
+    """Make run folder ``out`` show generation ``src`` of another run folder (the caller holds
+    ``out``'s lock): a new generation of hard links to ``src``'s files, ``write(gen)``
+    writing what differs (each file replaced by a rename, so ``src``'s stay as they are),
+    then flipped like any (:func:`commit`). A generation a killed run left building is
+    dropped first: it is cheap to make again."""
+    out = Path(out)
+    old = building(out)
+    if old is not None:
+        (out / BUILDING).unlink(missing_ok=True)
+    gen = _make(out, lambda folder: _link_tree(src, folder, lambda name: not name.startswith(".")))
+    _point(out, BUILDING, gen)
+    write(gen)
+    commit(out, gen)
+
+
 def tidy(out):
     """Finish what a writer killed after its flip left undone (a no-op otherwise): the top-level
     links of the current generation, the stale building pointer, the old generations."""

@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 import urllib.parse
 from pathlib import Path
 
@@ -35,9 +36,12 @@ def part_dir(name):
 
 def kill_point(where):
     """A stable hook for the fault tests: with ``SMCOG_DIE_AT=<where>`` the process ends
-    there by SIGKILL, as a crash would (never set in normal use)."""
+    there by SIGKILL, as a crash would; with ``SMCOG_STALL_AT=<where>`` it waits there for
+    an hour, as a hung solver would (neither is set in normal use)."""
     if os.environ.get("SMCOG_DIE_AT") == where:
         os.kill(os.getpid(), 9)
+    if os.environ.get("SMCOG_STALL_AT") == where:
+        time.sleep(3600)
 
 
 @contextlib.contextmanager

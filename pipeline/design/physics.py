@@ -350,6 +350,7 @@ class Plate:
 # --- one placement ---------------------------------------------------------------------------
 
 RANK_SIGN = {"epsilon": 1.0, "sag": -1.0, "load": 1.0}    # larger is better after the sign
+RANK_NEEDS = {"epsilon": ("epsilon",), "sag": ("sag",), "load": ("load",), "targets": ("load", "sag")}
 
 
 def placement_key(name, faces, transform):
@@ -366,7 +367,7 @@ class Evaluator:
     values (the part's labelled contacts in part coordinates, ``transform`` part ->
     gripper, ``gripper`` the gripper's contacts); :meth:`evaluate_many` gives several, the
     shell solves in parallel, ``workers`` ccx processes at a time. ``only`` (``epsilon``, ``load`` or
-    ``sag``: what a rank compares) computes that value alone. ``seconds`` is the time spent
+    ``sag``, or several: what a rank compares, :data:`RANK_NEEDS`) computes those values alone. ``seconds`` is the time spent
     in it, ``placements`` the number computed (a placement met again is not recomputed),
     ``deflections[key]`` the sag field (``points (m, 3)``, ``w (m,)`` and
     ``u (m, 3)``; ``key`` is :func:`placement_key`), ``decks[key]`` the CalculiX input of each shell solve (with
@@ -375,7 +376,8 @@ class Evaluator:
     """
 
     def __init__(self, cfg, only=None, workdir=None, keep_decks=False, workers=None):
-        self.cfg, self.only, self.workdir, self.keep_decks = cfg, only, workdir, keep_decks
+        self.cfg, self.workdir, self.keep_decks = cfg, workdir, keep_decks
+        self.only = (only,) if isinstance(only, str) else only
         self.workers = workers or max(1, min(os.cpu_count() or 1, 8))
         self.props, self.plates, self.shells, self.seconds, self.placements = {}, {}, {}, 0.0, 0
         self._memo, self.deflections, self.decks, self.notes = {}, {}, {}, []
@@ -397,7 +399,7 @@ class Evaluator:
         return self.shells[part.name]
 
     def _wants(self, what):
-        return self.only in (None, what)
+        return self.only is None or what in self.only
 
     def evaluate(self, part, points, normals, faces, transform, gripper):
         """Epsilon, clamp loads and safety factor, sag, and position error of one placement
@@ -496,9 +498,55 @@ class Evaluator:
                 "sag_held_area_fraction": r["held_area_fraction"], "sag_reason": None}
 
 
-def rank_value(placements, rank):
+def targets(placements, cfg):
+    """How a grasp's placements (name -> physics) stand against the targets
+    ``physics.max_sag_mm`` and ``physics.min_safety_factor``.
+
+    The shortfall is the worst ratio over the placements of value to target, sag over
+    ``max_sag_mm`` and ``min_safety_factor`` over the safety factor, so that the targets are
+    met when it is at most 1 (a placement with no sag, or one no clamp force holds, is
+    infinitely short).
+
+    Returns
+    -------
+    dict
+        ``met``, ``shortfall``, ``largest_sag_mm`` and ``sag_part`` (the part with the
+        largest sag, a missing one counting as infinite), ``least_safety_factor`` and
+        ``safety_part``, and ``reason`` (None when met): one line naming the part, its value,
+        the target and its key.
+    """
+    ph = cfg["physics"]
+    max_sag, min_sf = float(ph["max_sag_mm"]), float(ph["min_safety_factor"])
+    sags = {n: math.inf if p["sag_mm"] is None else float(p["sag_mm"]) for n, p in placements.items()}
+    sfs = {n: float(p["safety_factor"]) for n, p in placements.items()}
+    sag_part = max(sorted(sags), key=lambda n: sags[n])
+    safety_part = min(sorted(sfs), key=lambda n: sfs[n])
+    sag_ratio = sags[sag_part] / max_sag
+    sf_ratio = min_sf / sfs[safety_part] if sfs[safety_part] > 0 else math.inf
+    reasons = []
+    if sag_ratio > 1:
+        p = placements[sag_part]
+        reasons.append(f"part {sag_part} sags {p['sag_mm']:.3g} mm, more than physics.max_sag_mm = {max_sag:g}"
+                       if p["sag_mm"] is not None else
+                       f"part {sag_part} has no sag ({p['sag_reason']}), so physics.max_sag_mm = {max_sag:g} is "
+                       "not shown to hold")
+    if sf_ratio > 1:
+        reasons.append(f"part {safety_part}'s safety factor is {sfs[safety_part]:.3g}, less than "
+                       f"physics.min_safety_factor = {min_sf:g}")
+    return {"met": not reasons, "shortfall": max(sag_ratio, sf_ratio),
+            "largest_sag_mm": None if math.isinf(sags[sag_part]) else sags[sag_part], "sag_part": sag_part,
+            "least_safety_factor": sfs[safety_part], "safety_part": safety_part,
+            "reason": "; ".join(reasons) or None}
+
+
+def rank_value(placements, rank, cfg=None):
     """The worst-part value of ``rank`` over a grasp's placements, signed so that larger is
-    better: the least epsilon, minus the largest sag, the least safety factor."""
+    better: the least epsilon, minus the largest sag, the least safety factor; for
+    ``targets`` 0 when the targets are met, else minus how far the shortfall (:func:`targets`)
+    passes 1 (``cfg`` holds the targets), so that every grasp that meets them ties and q decides."""
+    if rank == "targets":
+        t = targets(dict(enumerate(placements)), cfg)
+        return 0.0 if t["met"] else -(min(t["shortfall"], 1e300) - 1.0)
     field = {"epsilon": "epsilon", "sag": "sag_mm", "load": "safety_factor"}[rank]
     # a part with no plate value (no piece held at three points) ranks as an infinite sag
     values = [RANK_SIGN[rank] * (float(p[field]) if p[field] is not None else math.inf) for p in placements]

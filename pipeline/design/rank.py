@@ -13,15 +13,22 @@ The cover first minimises the number of grasps, as with ``q``. Then:
   grasp by q).
 
 The values: ``epsilon`` (the least over the parts), ``sag`` (the largest sag), ``load``
-(the least safety factor). Physics is computed on those few grasps, not on the millions
-of candidates, and only the value the rank compares: ``ranking.parquet`` lists every
-grasp evaluated with it (the other value columns null).
+(the least safety factor), ``targets`` (whether the grasp meets ``physics.max_sag_mm`` and
+``physics.min_safety_factor`` on every part, and how far short it falls:
+:func:`pipeline.design.physics.targets`). With ``targets`` every grasp that meets them ties,
+so the best by q among them wins: the grasps are evaluated best by q first, and the first
+that meets both ends the pass (per part set, without a common grasp); at most
+``cover.targets_top`` are evaluated (a shell solve per part costs seconds).
+
+Physics is computed on those few grasps, not on the millions of candidates, and only the
+values the rank compares: ``ranking.parquet`` lists every grasp evaluated with them (the
+other value columns null).
 """
 import math
 
 import pyarrow as pa
 
-from ..core import progress, sql
+from ..core import config, progress, sql
 from . import cover, gripper, physics
 
 
@@ -42,9 +49,9 @@ def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None,
     at most ``limit`` in all and ``share`` per part set; returns (row, grasp document,
     rank value) triples."""
     rank = cfg["cover"]["rank"]
-    seen, out, per_set = set(), [], {}
+    seen, out, per_set, met = set(), [], {}, set()
     for row in rows:
-        if share is not None and per_set.get(row["parts"], 0) >= share:
+        if (share is not None and per_set.get(row["parts"], 0) >= share) or row["parts"] in met:
             continue
         g = _grasp(row, con, loaded, cfg, clamps, own, evaluator)
         key = _identity(g)
@@ -52,10 +59,13 @@ def _evaluate(rows, con, loaded, cfg, clamps, own, evaluator, limit, share=None,
             continue
         seen.add(key)
         per_set[row["parts"]] = per_set.get(row["parts"], 0) + 1
-        out.append((row, g, physics.rank_value(list(g["placements"].values()), rank)))
+        value = physics.rank_value(list(g["placements"].values()), rank, cfg)
+        out.append((row, g, value))
         progress.report(log, f"cover: grasps ranked by {rank}", len(out), limit, "grasps")
-        if len(out) >= limit:
+        if len(out) >= limit or (rank == "targets" and value == 0.0 and share is None):
             break
+        if rank == "targets" and value == 0.0:      # the set's best by q that meets them: none can beat it
+            met.add(row["parts"])
     if len(out) < limit:          # fewer grasps than the limit: the pass is over
         progress.report(log, f"cover: grasps ranked by {rank}", limit, limit, "grasps")
     return out
@@ -84,8 +94,8 @@ def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
     evaluated : pyarrow.Table
         ``ranking.parquet``: every grasp evaluated, its parts and values.
     """
-    rank, top = cfg["cover"]["rank"], int(cfg["cover"]["physics_top"])
-    evaluator = physics.Evaluator(cfg, only=rank)      # the value the rank compares, alone
+    rank, top = cfg["cover"]["rank"], config.rank_top(cfg)
+    evaluator = physics.Evaluator(cfg, only=physics.RANK_NEEDS[rank])      # the values the rank compares, alone
     names = sorted(loaded)
     row = lambda r: {"parts": tuple(r[2]), "part": r[0], "candidate": r[1], "worst_q": r[3]}
     if chosen["common"]:
@@ -108,7 +118,8 @@ def choose(con, chosen, loaded, cfg, clamps, own=(), log=lambda m: None):
         sets = [dict(best[s["parts"]][0], rank_value=best[s["parts"]][2]) if s["parts"] in best
                 else dict(s, rank_value=floor) for s in cover.part_sets(con)]
         grasps = cover.minimum_cover(sets, names, value="rank_value")
-    out = dict(chosen, grasps=grasps, rank={"by": rank, "physics_top": top, "evaluated": len(done)})
+    out = dict(chosen, grasps=grasps, rank={"by": rank, "top": top, "evaluated": len(done),
+                                      "met": sum(1 for d in done if d[2] == 0.0) if rank == "targets" else None})
     return out, _table(done, rank)
 
 

@@ -89,7 +89,7 @@ import time
 
 import numpy as np
 
-from ..core import progress, rule, sql, store
+from ..core import config, progress, rule, sql, store
 from ..core.geometry import position_errors
 from ..search import features
 from . import cover_search
@@ -346,9 +346,9 @@ def _best_common(con, others, keep=1):
 
 def keep_common(cfg, parts):
     """How many common grasps (rows of ``refs``, one per part and candidate) bounded mode
-    must find: 1 when the cover ranks by q; ``cover.physics_top`` per part when it ranks
-    the top grasps by their physics (:mod:`pipeline.design.rank`)."""
-    return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"]) * parts
+    must find: 1 when the cover ranks by q; the rank's top (:func:`pipeline.core.config.rank_top`)
+    per part when it ranks the top grasps by their physics (:mod:`pipeline.design.rank`)."""
+    return 1 if cfg["cover"]["rank"] == "q" else config.rank_top(cfg) * parts
 
 
 ALL_BINS = (-2**31, 2**31 - 1)   # every first-side bin: the join in one piece

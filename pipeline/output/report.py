@@ -138,7 +138,25 @@ def _descent_section(d):
             f"{html.escape(descent.verdict(d))}. {exact}</p>" + (_table(rows, list(rows[0])) if rows else "") + "</section>")
 
 
-def write(out, loaded, result, doc, draw=True):
+def _clamps_search_section(record):
+    """What the clamps search tried (candidates.clamps = auto; pipeline.clamps_search), one row per n."""
+    t = record["targets"]
+    rows = [{"clamps": r["clamps"], "status": r["status"], "grippers": r["grippers"], "worst-part q": r["worst_q"],
+             "least epsilon": r["least_epsilon"], "largest sag (mm)": r["largest_sag_mm"],
+             "least safety factor": r["least_safety_factor"], "seconds": r["seconds"], "why": r["reason"]}
+            for r in record["tried"]]
+    rows = [{k: "" if v is None else v for k, v in r.items()} for r in rows]
+    verdict = (f"the design below has {record['chosen']} clamps, the fewest that meet both targets on every part"
+               if record["met"] else
+               f"no n from 3 to {record['max_clamps']} met both targets: the design below is the closest, "
+               f"n = {record['chosen']}")
+    return ("<section><h2>Number of clamps (candidates.clamps = auto)</h2>"
+            f"<p>Targets on every placement: sag at most {t['max_sag_mm']:g} mm (physics.max_sag_mm), safety factor "
+            f"at least {t['min_safety_factor']:g} (physics.min_safety_factor). Each n's run is in "
+            f"<code>clamps-&lt;n&gt;/</code>; {html.escape(verdict)}.</p>" + _table(rows, list(rows[0])) + "</section>")
+
+
+def write(out, loaded, result, doc, draw=True, reuse=False):
     """Write ``out/report.html`` and (``draw``) the Fig. 7 and Fig. 8 PNGs; return the report path.
 
     Parameters
@@ -153,6 +171,9 @@ def write(out, loaded, result, doc, draw=True):
     draw : bool
         ``report.figures``: draw the PNGs (the band figures, Fig. 6, are drawn before);
         without, the page says so at its top and holds the tables and the 3D view.
+    reuse : bool
+        Keep a figure already in ``out`` rather than draw it again (the clamps search's
+        report of a run whose figures are drawn).
     """
     import pyarrow.parquet as pq
 
@@ -177,7 +198,7 @@ def write(out, loaded, result, doc, draw=True):
         """The figure at ``path`` (drawn now by ``draw_it(*args, path)``) as an image, or ''."""
         if not draw:
             return ""
-        if draw_it is not None:
+        if draw_it is not None and not (reuse and Path(path).exists()):
             draw_it(*args, path)
         return _img(path, alt)
 
@@ -190,6 +211,8 @@ def write(out, loaded, result, doc, draw=True):
                     f"verified; {result['seconds']['total']:.1f} s.</p>"
                     + ("" if draw else "<p>Figures off (report.figures = false): the tables and the 3D view "
                                        "only.</p>"))
+    if result.get("clamps_search"):
+        sections.append(_clamps_search_section(result["clamps_search"]))
     if doc["grasps"]:
         bands = {}
         for p in loaded:
