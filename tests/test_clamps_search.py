@@ -210,3 +210,18 @@ def test_without_a_common_grasp_each_part_set_gets_its_best_q_that_meets_them(tm
         ok = [r for r in mine if r["largest_sag_mm"] <= target and r["least_safety_factor"] >= 2.0]
         want = ok[0] if ok else min(mine, key=lambda r: r["largest_sag_mm"])
         assert g["reference"] == {"part": want["part"], "candidate": want["candidate"]}, tuple(g["parts"])
+
+
+def test_a_search_into_a_run_folder_from_before_generations_keeps_its_runs(searched, example_family, tmp_path):
+    """A run folder written before generations (its files at the top) gets the search's
+    generation, and the n runs beside it stay."""
+    legacy = tmp_path / "legacy"
+    shutil.copytree(searched["out"] / "clamps-3", legacy)        # follows the links: every file at the top
+    shutil.rmtree(legacy / generations.CURRENT)
+    shutil.rmtree(legacy / generations.GENERATIONS)
+    cfg = copy.deepcopy(searched["cfg"])
+    cfg["candidates"]["max_clamps"] = 3
+    result = run.run(example_family, legacy, cfg, log=lambda m: None)
+    assert result["clamps_search"]["chosen"] == 3 and (legacy / "clamps-3" / "design.json").exists()
+    assert (legacy / "design.json").is_symlink()
+    assert json.loads((legacy / "run.json").read_text())["clamps_search"]["chosen"] == 3

@@ -170,7 +170,9 @@ def commit(out, gen):
         for entry in out.iterdir():
             if entry.name in (CURRENT, BUILDING) and not entry.is_symlink():
                 shutil.rmtree(entry)        # a copy that turned a pointer into a folder
-            elif _generation_entry(entry.name) and not entry.is_symlink():
+            elif _generation_entry(entry.name) and not entry.is_symlink() and (gen / entry.name).exists():
+                # (only what gen holds: a published generation, :func:`publish`, leaves the rest, such
+                # as the clamps search's run folders, where it is)
                 shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
     _point(out, CURRENT, gen)
     store.kill_point("generations:flipped")
