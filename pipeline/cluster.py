@@ -30,6 +30,7 @@ Ray is imported here only, and this module only with ``--ray``. A test cluster o
 nodes on 127.0.0.1 is ``tests/local_cluster.py``.
 """
 import copy
+import functools
 import os
 import socket
 from pathlib import Path

@@ -108,6 +108,21 @@ def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_pat
     _same_run(plates_run, out)
 
 
+def test_the_clamps_search_runs_each_n_on_the_cluster(cluster, example_family, tmp_path):
+    """candidates.clamps = auto with --ray: each n's child process connects to the same
+    cluster (its join split over both nodes' CPUs), and the run folder shows the chosen n."""
+    out = tmp_path / "auto"
+    sets = ["candidates.clamps=auto", "candidates.max_clamps=3", "physics.sag_model=plate", "physics.max_sag_mm=1000"]
+    proc = _run(example_family, "--out", out, *FAST, *[x for kv in sets for x in ("--set", kv)],
+                ray=cluster["address"])
+    stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
+    assert proc.returncode == 0, stderr
+    assert "clamps 3: matches:" in stderr and "2 ranges of their first side bin" in stderr
+    search = json.loads((out / "run.json").read_text())["clamps_search"]
+    assert search["met"] and search["chosen"] == 3
+    assert json.loads((out / "design.json").read_text()) == json.loads((out / "clamps-3" / "design.json").read_text())
+
+
 def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_family, tmp_path):
     full = ["--set", "matches.mode=full", *FAST]
     local = _run(example_family, "--out", tmp_path / "local", *full)
