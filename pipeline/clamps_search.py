@@ -60,15 +60,20 @@ def run_config(cfg, n):
     return out
 
 
+def _row(n, **fields):
+    """A row of the search for the n-clamp run: ``fields`` over the values of one with no design."""
+    return {"clamps": n, "out": folder(".", n).name, "grippers": None, "common": None, "worst_q": None,
+            "least_epsilon": None, "largest_sag_mm": None, "sag_part": None, "least_safety_factor": None,
+            "safety_part": None, "shortfall": math.inf, "unchanged": False, **fields}
+
+
 def verdict(n, result, doc, cfg):
     """The search's row for the n-clamp run: its design against the targets.
 
     ``status``: ``met``, ``rejected`` (a target missed: ``reason`` names the part, the
     value and the key), or ``no design`` (a part no grasp serves)."""
-    row = {"clamps": n, "out": folder(".", n).name, "grippers": len(doc["grasps"]), "common": bool(result["common"]),
-           "worst_q": None, "least_epsilon": None, "largest_sag_mm": None, "sag_part": None,
-           "least_safety_factor": None, "safety_part": None, "shortfall": math.inf,
-           "seconds": float(result["seconds"]["total"]), "unchanged": bool(result.get("unchanged"))}
+    row = _row(n, grippers=len(doc["grasps"]), common=bool(result["common"]),
+               seconds=float(result["seconds"]["total"]), unchanged=bool(result.get("unchanged")))
     if not doc["grasps"]:
         return dict(row, status="no design", reason="no set of grasps serves every part (" +
                     ", ".join(result["uncovered"]) + ")")
@@ -84,12 +89,16 @@ def verdict(n, result, doc, cfg):
 
 def stopped(n, budget):
     """The search's row for an n-clamp run killed at its time limit."""
-    return {"clamps": n, "out": folder(".", n).name, "status": "stopped", "grippers": None, "common": None,
-            "worst_q": None, "least_epsilon": None, "largest_sag_mm": None, "sag_part": None,
-            "least_safety_factor": None, "safety_part": None, "shortfall": math.inf, "seconds": float(budget),
-            "unchanged": False,
-            "reason": f"not finished in candidates.clamps_seconds = {budget:g} s (stopped where it was: a rerun "
-                      "resumes it; raise the key to let it finish)"}
+    return _row(n, status="stopped", seconds=float(budget),
+                reason=f"not finished in candidates.clamps_seconds = {budget:g} s (stopped where it was: a rerun "
+                       "resumes it; raise the key to let it finish)")
+
+
+def summary(row):
+    """One row as a line: ``n = 4 rejected: <why>``, or with its largest sag and least safety factor."""
+    return f"n = {row['clamps']} {row['status']}" + (
+        f": {row['reason']}" if row["reason"] else
+        f" (largest sag {row['largest_sag_mm']:.3g} mm, least safety factor {row['least_safety_factor']:.3g})")
 
 
 def chosen_row(rows):
@@ -127,16 +136,13 @@ def search(parts_dir, out, cfg, log, run_one, cluster=None):
         result = _run_child(run_one, parts_dir, folder(out, n), cfg_n, budget, log, cluster, n)
         if result is None:
             rows.append(stopped(n, budget))
-            log(f"clamps search: n = {n} stopped: {rows[-1]['reason']}")
+            log(f"clamps search: {summary(rows[-1])}")
             break
         doc = json.loads((folder(out, n) / "design.json").read_text())
         rows.append(verdict(n, result, doc, cfg))
         results[n] = result
-        r = rows[-1]
-        log(f"clamps search: n = {n} {r['status']}" + (f": {r['reason']}" if r["reason"] else
-                                                        f" (largest sag {r['largest_sag_mm']:.3g} mm, least safety "
-                                                        f"factor {r['least_safety_factor']:.3g})"))
-        if r["status"] == "met":
+        log(f"clamps search: {summary(rows[-1])}")
+        if rows[-1]["status"] == "met":
             break
     best = chosen_row(rows)
     if best is None:

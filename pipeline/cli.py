@@ -100,11 +100,9 @@ def describe(result, out):
                      f"Q = {d['lowest_q']:.4g}; {descent.verdict(d)}")
     search = result.get("clamps_search")
     if search:
+        from .clamps_search import summary
         for r in search["tried"]:
-            lines.append(f"  clamps search: n = {r['clamps']} {r['status']}" + (f": {r['reason']}" if r["reason"] else
-                         f" (largest sag {r['largest_sag_mm']:.3g} mm, least safety factor "
-                         f"{r['least_safety_factor']:.3g})") + (" <- the design" if r["clamps"] == search["chosen"]
-                                                                else ""))
+            lines.append(f"  clamps search: {summary(r)}" + (" <- the design" if r["clamps"] == search["chosen"] else ""))
     w = result["window"]
     lines.append(f"  window Q_min = {w['q_min']:.4f}, Q_max = {w['q_max']:.4f}; "
                  f"candidates {sum(result['candidates'].values()):,}; "

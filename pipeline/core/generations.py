@@ -188,9 +188,8 @@ def publish(out, src, write):
     then flipped like any (:func:`commit`). A generation a killed run left building is
     dropped first: it is cheap to make again."""
     out = Path(out)
-    old = building(out)
-    if old is not None:
-        (out / BUILDING).unlink(missing_ok=True)
+    if building(out) is not None:
+        (out / BUILDING).unlink()
     gen = _make(out, lambda folder: _link_tree(src, folder, lambda name: not name.startswith(".")))
     _point(out, BUILDING, gen)
     write(gen)

@@ -366,8 +366,8 @@ class Evaluator:
     ``evaluate(part, points, normals, faces, transform, gripper)`` gives one placement's
     values (the part's labelled contacts in part coordinates, ``transform`` part ->
     gripper, ``gripper`` the gripper's contacts); :meth:`evaluate_many` gives several, the
-    shell solves in parallel, ``workers`` ccx processes at a time. ``only`` (``epsilon``, ``load`` or
-    ``sag``, or several: what a rank compares, :data:`RANK_NEEDS`) computes those values alone. ``seconds`` is the time spent
+    shell solves in parallel, ``workers`` ccx processes at a time. ``only`` (a tuple of ``epsilon``,
+    ``load``, ``sag``: what a rank compares, :data:`RANK_NEEDS`) computes those values alone. ``seconds`` is the time spent
     in it, ``placements`` the number computed (a placement met again is not recomputed),
     ``deflections[key]`` the sag field (``points (m, 3)``, ``w (m,)`` and
     ``u (m, 3)``; ``key`` is :func:`placement_key`), ``decks[key]`` the CalculiX input of each shell solve (with
@@ -376,8 +376,7 @@ class Evaluator:
     """
 
     def __init__(self, cfg, only=None, workdir=None, keep_decks=False, workers=None):
-        self.cfg, self.workdir, self.keep_decks = cfg, workdir, keep_decks
-        self.only = (only,) if isinstance(only, str) else only
+        self.cfg, self.only, self.workdir, self.keep_decks = cfg, only, workdir, keep_decks
         self.workers = workers or max(1, min(os.cpu_count() or 1, 8))
         self.props, self.plates, self.shells, self.seconds, self.placements = {}, {}, {}, 0.0, 0
         self._memo, self.deflections, self.decks, self.notes = {}, {}, {}, []
