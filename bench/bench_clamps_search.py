@@ -18,16 +18,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
 
-FAMILIES = {
-    "doors4": SHARED / "parts" / "doors4",
-    "blanks4": SHARED / "parts" / "blanks4",
-    "step3": SHARED / "parts" / "step3",
-    "brackets3": SHARED / "parts" / "brackets3",
-    "openamr": SHARED / "real" / "openamr",
-}
+from families import FAMILIES as SHARED_FAMILIES  # noqa: E402
+
+FAMILIES = {k: v for k, v in SHARED_FAMILIES.items() if k != "shells"}
 
 
 def _log(message):

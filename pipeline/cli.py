@@ -21,8 +21,9 @@ EXIT = (
         "n and its sag)"),
     (4, "a design failed its verification"),
     (5, "an output could not be written (disk full, permissions); finished stages are kept"),
-    (6, "the join needed more than its memory limit `matches.memory_gib` (one line naming the stage, the limit "
-        "and the key); finished stages are kept"),
+    (6, "the join needed more than its memory limit `matches.memory_gib`, or its lists were estimated before "
+        "it ran at more than 4 times that (one line naming the stage, the estimate, the limit and the key); "
+        "finished stages are kept"),
     (7, "(with `--ray`) a Ray worker died on each of the 3 tries of a task; finished stages are kept"),
 )
 NIGHTLY_EXIT = (

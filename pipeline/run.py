@@ -418,10 +418,12 @@ def _result(ctx):
                     "design_seconds": ctx.physics_seconds,
                     "note": "physics (epsilon, clamp loads, sag, position error) is computed for every "
                             "placement of the design's grasps; cover.rank other than q also computes it for "
-                            "the top cover.physics_top (cover.targets_top for targets) grasps by worst-part q, not "
-                            "for every candidate"},
+                            "the top cover.physics_top grasps by worst-part q (cover.rank = targets screens them and "
+                            "solves the shells of at most cover.targets_top per grasp of the cover), not for every "
+                            "candidate"},
         "matches_mode": ctx.join["mode"],
         "matches_searched": ctx.join["searched"],
+        "matches_lists": matches.list_sizes(ctx.join),
         "descent": ctx.descent,
         "window": {"q_min": ctx.window.q_min, "q_max": ctx.window.q_max, "v_max": ctx.window.v_max,
                    "own": ctx.window.to_dict()["own"]},

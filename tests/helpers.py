@@ -385,3 +385,12 @@ def split_join(glob, cfg, ranges, folder, parts=3):
         found = piece.search(todo, parts, "one range")[0]
         rows += [tuple(r.values()) for r in pq.read_table(piece.write(found, folder / f"m{k}.parquet")).to_pylist()]
     return bins, rows, searched, driver
+
+
+def assert_list_estimates(result, least=10000):
+    """The join's size estimate (run.json ``matches_lists``) within 2x of the members each
+    list of at least ``least`` members holds; returns how many such lists there were."""
+    big = [x for x in result["matches_lists"] if x["members"] >= least]
+    for x in big:
+        assert 0.5 <= x["estimate"] / x["members"] <= 2.0, x
+    return len(big)

@@ -15,8 +15,9 @@ from pipeline.core.errors import InputError
 from pipeline.design import physics
 
 # the plate keeps these runs fast (the shell's sag is test_shell's); the top 12 grasps by q
-# of the example family differ in their sag
-BASE = ["quality.beta=5000", "report.figures=false", "physics.sag_model=plate", "cover.targets_top=12"]
+# of the example family differ in their sag, and all 12 are screened and solved
+BASE = ["quality.beta=5000", "report.figures=false", "physics.sag_model=plate", "cover.physics_top=12",
+        "cover.targets_top=12"]
 
 
 def _placement(sag, sf, reason=None):
@@ -46,29 +47,80 @@ def test_a_missing_sag_or_an_unheld_part_never_meets_the_targets():
     assert not t["met"] and math.isinf(t["shortfall"]) and "the solver timed out" in t["reason"]
     t = physics.targets({"p": _placement(1.0, 0.0)}, _cfg())
     assert not t["met"] and math.isinf(t["shortfall"])
-    assert physics.rank_value([_placement(1.0, 0.0)], "targets", _cfg()) < -1e299
+    # it ranks below every finite shortfall, at a value the cover's integer program can compare
+    assert physics.rank_value([_placement(1.0, 0.0)], "targets", _cfg()) == -(physics.SHORTFALL_CAP - 1)
 
 
-def test_the_targets_rank_picks_the_best_q_that_meets_them(example_family, tmp_path):
-    """Brute force: every one of the top 12 grasps' physics (a target none meets), then the
-    first by q that meets a sag target between theirs; the rank stops at that one."""
-    out = tmp_path / "r"
+@pytest.fixture(scope="module")
+def compared(example_family, tmp_path_factory):
+    """The top 12 grasps by q of the example family with every value the targets rank
+    compares: a target none meets, so that every grasp is screened and solved (the
+    ranking's rows, in order of q)."""
+    out = tmp_path_factory.mktemp("compared") / "r"
     run.run(example_family, out, config.load(None, BASE + ["cover.rank=targets", "physics.max_sag_mm=0.001"]),
             log=lambda m: None)
-    rows = pq.read_table(out / "ranking.parquet").to_pylist()        # in the order compared: by q
-    assert len(rows) == 12
-    sags = [r["largest_sag_mm"] for r in rows]
+    rows = pq.read_table(out / "ranking.parquet").to_pylist()
+    assert len(rows) == 12 and all(r["shell_order"] is not None for r in rows)
+    return rows
+
+
+def _rank(example_family, out, sets):
+    run.run(example_family, out, config.load(None, BASE + ["cover.rank=targets"] + sets), log=lambda m: None)
+    grasp = json.loads((out / "design.json").read_text())["grasps"][0]
+    return pq.read_table(out / "ranking.parquet").to_pylist(), grasp
+
+
+def test_the_targets_rank_picks_the_best_q_that_meets_them(compared, example_family, tmp_path):
+    """Brute force over the 12: a sag target the best by q misses and a later one meets;
+    the rank chooses the first by q that meets it, and every grasp it solved has the value
+    the brute force gives."""
+    sags = [r["largest_sag_mm"] for r in compared]
     target = (sags[0] + min(sags)) / 2
     assert min(sags) < target < sags[0], "the best grasp by q must miss the target for this test to mean much"
-    first = next(i for i, r in enumerate(rows) if r["largest_sag_mm"] <= target and r["least_safety_factor"] >= 2)
-    run.run(example_family, out, config.load(None, BASE + ["cover.rank=targets", f"physics.max_sag_mm={target}"]),
-            log=lambda m: None)
-    ranked = pq.read_table(out / "ranking.parquet").to_pylist()
-    assert len(ranked) == first + 1 and [r["rank_value"] for r in ranked[:-1]] == [
-        pytest.approx(-(s / target - 1)) for s in sags[:first]] and ranked[-1]["rank_value"] == 0.0
-    grasp = json.loads((out / "design.json").read_text())["grasps"][0]
-    assert grasp["reference"] == {"part": rows[first]["part"], "candidate": rows[first]["candidate"]}
+    first = next(i for i, r in enumerate(compared) if r["largest_sag_mm"] <= target)
+    ranked, grasp = _rank(example_family, tmp_path / "r", [f"physics.max_sag_mm={target}"])
+    assert grasp["reference"] == {"part": compared[first]["part"], "candidate": compared[first]["candidate"]}
     assert all(pl["sag_mm"] <= target for pl in grasp["placements"].values())
+    solved = [i for i, r in enumerate(ranked) if r["shell_order"] is not None]
+    assert set(range(first + 1)) <= set(solved), "a grasp above the chosen one by q was not solved"
+    for i in solved:
+        want = 0.0 if sags[i] <= target else -(sags[i] / target - 1)
+        assert ranked[i]["rank_value"] == pytest.approx(want)
+
+
+def test_the_first_solve_is_the_best_by_q_and_ends_the_rank_when_it_meets(compared, example_family, tmp_path):
+    """Nothing can beat the best by q when it meets the targets: nothing else is screened."""
+    ranked, grasp = _rank(example_family, tmp_path / "r", [f"physics.max_sag_mm={compared[0]['largest_sag_mm']}"])
+    assert [r["shell_order"] for r in ranked] == [0] and ranked[0]["rank_value"] == 0.0
+    assert grasp["reference"] == {"part": compared[0]["part"], "candidate": compared[0]["candidate"]}
+
+
+def test_the_shells_go_to_the_best_by_epsilon_and_by_q_in_turn(compared, example_family, tmp_path):
+    """With three solves and a target none meets: the best by q, the best by epsilon of the
+    rest, the next by q not yet solved."""
+    ranked, _ = _rank(example_family, tmp_path / "r", ["physics.max_sag_mm=0.001", "cover.targets_top=3"])
+    by_epsilon = max(range(1, 12), key=lambda i: (compared[i]["worst_epsilon"], -i))
+    by_q = next(i for i in range(1, 12) if i != by_epsilon)
+    assert {i: r["shell_order"] for i, r in enumerate(ranked) if r["shell_order"] is not None} == {
+        0: 0, by_epsilon: 1, by_q: 2}
+
+
+def test_a_grasp_below_the_safety_factor_gets_no_shell(compared, example_family, tmp_path):
+    """The screen: with physics.min_safety_factor between the grasps' least safety factors,
+    the grasps below it are listed with their shortfall and no sag, the rest solved."""
+    factors = sorted({r["least_safety_factor"] for r in compared})
+    assert len(factors) > 1
+    floor = (factors[0] + factors[-1]) / 2
+    ranked, grasp = _rank(example_family, tmp_path / "r", ["physics.max_sag_mm=0.001",
+                                                          f"physics.min_safety_factor={floor}"])
+    for r, c in zip(ranked, compared):
+        assert (r["candidate"], r["least_safety_factor"]) == (c["candidate"], pytest.approx(c["least_safety_factor"]))
+        if c["least_safety_factor"] < floor:
+            assert r["shell_order"] is None and r["largest_sag_mm"] is None
+            assert r["rank_value"] == pytest.approx(-(floor / c["least_safety_factor"] - 1))
+        else:
+            assert r["shell_order"] is not None and r["largest_sag_mm"] == pytest.approx(c["largest_sag_mm"])
+    assert min(pl["safety_factor"] for pl in grasp["placements"].values()) >= floor
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +133,8 @@ def searched(example_family, tmp_path_factory):
         out = base / f"probe-{n}"
         run.run(example_family, out, config.load(None, BASE + [f"candidates.clamps={n}", "cover.rank=targets",
                                                                "physics.max_sag_mm=0.001"]), log=lambda m: None)
-        probe[n] = min(r["largest_sag_mm"] for r in pq.read_table(out / "ranking.parquet").to_pylist())
+        probe[n] = min(r["largest_sag_mm"] for r in pq.read_table(out / "ranking.parquet").to_pylist()
+                       if r["largest_sag_mm"] is not None)
     assert probe[4] < probe[3], "n = 4 must sag less than n = 3 on the example family for this test"
     target = (probe[3] + probe[4]) / 2
     out = base / "auto"
@@ -182,34 +235,42 @@ def test_auto_refuses_a_physics_rank_other_than_targets(example_family, tmp_path
 
 
 def test_without_a_common_grasp_each_part_set_gets_its_best_q_that_meets_them(tmp_path):
-    """Brute force per part set of the minimum cover: the first grasp by q that meets the
-    targets among those compared when none meets them."""
+    """Brute force per part set of the minimum cover. With a target none meets, the sets of
+    the cover chosen are solved through (every grasp the screen kept); then with a target
+    between a set's sags, every set of the cover that was solved through gets its first
+    grasp by q that meets it (or, if none does, its least sag)."""
     from pipeline.mesh import examples
 
     examples.write_flange_family(tmp_path / "parts")
     sets = ["descent.enabled=false", "quality.beta=20000", "report.figures=false", "physics.sag_model=plate",
-            "cover.rank=targets", "cover.targets_top=20"]
+            "cover.rank=targets", "cover.physics_top=20", "cover.targets_top=20"]
     out = tmp_path / "r"
     run.run(tmp_path / "parts", out, config.load(None, sets + ["physics.max_sag_mm=0.001"]), log=lambda m: None)
     rows = pq.read_table(out / "ranking.parquet").to_pylist()
     by_set = {}
     for r in rows:
         by_set.setdefault(tuple(r["parts"]), []).append(r)
-    assert len(by_set) == 2
+    through = {k: v for k, v in by_set.items() if all(r["shell_order"] is not None for r in v)}
+    chosen = [tuple(g["parts"]) for g in json.loads((out / "design.json").read_text())["grasps"]]
+    assert len(chosen) == 2 and set(chosen) <= set(through), "the cover's sets must be solved through"
     # a target the best grasp by q of one set misses and a later one of that set meets
-    key = max(by_set, key=lambda k: by_set[k][0]["largest_sag_mm"] - min(r["largest_sag_mm"] for r in by_set[k]))
+    key = max(chosen, key=lambda k: by_set[k][0]["largest_sag_mm"] - min(r["largest_sag_mm"] for r in by_set[k]))
     sags = [r["largest_sag_mm"] for r in by_set[key]]
     target = (sags[0] + min(sags)) / 2
     assert min(sags) < target < sags[0]
     result = run.run(tmp_path / "parts", out, config.load(None, sets + [f"physics.max_sag_mm={target}"]),
                      log=lambda m: None)
     assert not result["common"] and result["grasps"] == 2
-    doc = json.loads((out / "design.json").read_text())
-    for g in doc["grasps"]:
-        mine = by_set[tuple(g["parts"])]
+    checked = 0
+    for g in json.loads((out / "design.json").read_text())["grasps"]:
+        mine = through.get(tuple(g["parts"]))
+        if mine is None:
+            continue
         ok = [r for r in mine if r["largest_sag_mm"] <= target and r["least_safety_factor"] >= 2.0]
         want = ok[0] if ok else min(mine, key=lambda r: r["largest_sag_mm"])
         assert g["reference"] == {"part": want["part"], "candidate": want["candidate"]}, tuple(g["parts"])
+        checked += 1
+    assert checked >= 1
 
 
 def test_a_search_into_a_run_folder_from_before_generations_keeps_its_runs(searched, example_family, tmp_path):

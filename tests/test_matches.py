@@ -185,3 +185,26 @@ def test_the_3_clamp_position_error_in_sql_equals_the_best_rigid_fit():
         [*side(ref).T.tolist(), *side(member).T.tolist()]).fetchall())[:, 0]
     want = position_errors(ref, member).max(axis=1)
     assert np.sqrt(np.maximum(got, 0)) == pytest.approx(want, rel=1e-6, abs=1e-6)
+
+
+def test_lists_counted_past_4x_the_memory_budget_stop_the_join_before_it_builds_them(tmp_path):
+    """The lists' size before step 11 builds them: at a budget 8x below the largest list
+    (times the bytes of a row) the join stops with the count in its message; at a budget
+    the lists are within 4x of, it runs to the brute force's matches."""
+    from pipeline.core.errors import MemoryLimitError
+
+    fam = family(np.random.default_rng(3))
+    for sub in "abc":
+        (tmp_path / sub).mkdir()
+    _, _, _, stats, _ = join_and_brute_force(fam, np.random.default_rng(4), _cfg("matches.mode=full"),
+                                             tmp_path / "a", 3)
+    lists = matches.list_sizes(stats)
+    assert lists and all(x["estimate"] > 0 for x in lists if x["members"])
+    largest = max(x["members"] for x in lists)
+    gib = largest * matches.list_row_bytes(3) / 2**30
+    with pytest.raises(MemoryLimitError, match="counted before the join builds them") as e:
+        join_and_brute_force(fam, np.random.default_rng(4), _cfg("matches.mode=full", f"matches.memory_gib={gib / 8}"), tmp_path / "b", 3)
+    assert f"matches.memory_gib = {gib / 8:g} GiB" in str(e.value) and " members (" in str(e.value)
+    got, want, _, _, _ = join_and_brute_force(fam, np.random.default_rng(4), _cfg("matches.mode=full", f"matches.memory_gib={gib / 2}"),
+                                              tmp_path / "c", 3)
+    _assert_equal(got, want)

@@ -11,6 +11,8 @@ from pipeline.core import config
 from pipeline.mesh import boundary, examples, parts
 from pipeline.core.errors import InputError
 
+from helpers import assert_list_estimates
+
 ROOT = run.Path(__file__).resolve().parent.parent
 
 
@@ -52,6 +54,7 @@ def test_openamr_thin_solids(shared, tmp_path):
     assert d["ran"] and d["leader"] == motor and d["stopped"] == "common"
     assert result["candidates"][motor] > 10_000
     assert result["common"] and result["grasps"] == 1
+    assert assert_list_estimates(result) >= 1, "the join's size estimate, checked on a list of 10,000 members or more"
     # the shell solved every placement (a 22-36 mm sag on the 0.79 mm side panel and cover)
     for pl in doc["grasps"][0]["placements"].values():
         assert pl["sag_model"].startswith("CalculiX S6") and pl["sag_mm"] > 0, pl["sag_reason"]

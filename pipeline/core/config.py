@@ -117,11 +117,13 @@ SCHEMA = (
                 "epsilon": "the best worst-part epsilon (physics.md)",
                 "sag": "the least largest sag", "load": "the best least safety factor",
                 "targets": "the grasps that meet physics.max_sag_mm and physics.min_safety_factor on every part "
-                           "first, by worst-part q (the first of the top by q that meets both wins)"}),
+                           "first, by worst-part q (the best by q of those it solves that meet both wins)"}),
     _k("cover.physics_top", 200, "int", "with a rank other than q: the physics is computed for this many grasps, "
-       "the top by worst-part q", "matches cover", lo=1, hi=100000),
-    _k("cover.targets_top", 10, "int", "with cover.rank = targets: at most this many grasps get their physics (a "
-       "shell solve per part costs seconds), the top by worst-part q, in that order until one meets both targets",
+       "the top by worst-part q (with targets: epsilon and the safety factor, the screen)", "matches cover",
+       lo=1, hi=100000),
+    _k("cover.targets_top", 10, "int", "with cover.rank = targets: at most this many of the screened grasps per "
+       "grasp of the cover get their sag (a shell solve per part costs seconds): per part set the best by q, then "
+       "the best by epsilon and the next by q in turn, until none above the best that meets both targets is left",
        "matches cover", lo=1, hi=100000),
     _k("verify.surface_tolerance", 1e-6, "float", "contact-on-surface check, as a fraction of the part size",
        "design", lo=0, lo_open=True),
@@ -325,10 +327,9 @@ def validate(cfg):
 
 def rank_top(cfg):
     """How many grasps the cover's rank compares at most (pipeline.design.rank): none
-    beyond the best by q for ``q``; ``cover.targets_top`` for ``targets``;
-    ``cover.physics_top`` otherwise."""
-    rank = cfg["cover"]["rank"]
-    return 1 if rank == "q" else int(cfg["cover"]["targets_top" if rank == "targets" else "physics_top"])
+    beyond the best by q for ``q``; ``cover.physics_top`` otherwise (with ``targets``, the
+    grasps screened; ``cover.targets_top`` of them get a shell solve)."""
+    return 1 if cfg["cover"]["rank"] == "q" else int(cfg["cover"]["physics_top"])
 
 
 def digest(cfg):

@@ -183,26 +183,29 @@ def approaches(grasp, loaded):
 
 def lookups(con, chosen, n=3):
     """The rows the design needs from the run's tables (views ``candidates``, ``matches``)
-    for n-clamp grasps.
+    for n-clamp grasps, in two queries whatever the number of grasps.
 
     Returns
     -------
     candidates : dict of (part, candidate) -> ((face_0, ..., face_{n-1}), q, level)
     matches : dict of (part, candidate, match_part) -> (match_candidate, match_view, match_q)
     """
-    needed = {(g["part"], g["candidate"]) for g in chosen["grasps"]}
+    refs = sorted({(g["part"], int(g["candidate"])) for g in chosen["grasps"]})
     cand_rows, match_rows = {}, {}
-    for g in chosen["grasps"]:
-        for r in con.execute(
-                "select match_part, match_candidate, match_view, match_q from matches "
-                "where part = $1 and candidate = $2", [g["part"], g["candidate"]]).fetchall():
-            match_rows[(g["part"], g["candidate"], r[0])] = (r[1], r[2], r[3])
-            needed.add((r[0], r[1]))
-    faces = ", ".join(f"face_{k}" for k in range(n))
-    for part, cand in needed:
-        row = con.execute(f"select {faces}, q, level from candidates where part = $1 and candidate = $2",
-                          [part, cand]).fetchone()
-        cand_rows[(part, cand)] = (tuple(row[:n]), row[n], row[n + 1])
+    if not refs:
+        return cand_rows, match_rows
+
+    wanted = ("(select unnest($1::varchar[]) as part, unnest($2::bigint[]) as candidate) as w "
+              "on {t}.part = w.part and {t}.candidate = w.candidate")
+    pairs = lambda keys: [[k[0] for k in keys], [int(k[1]) for k in keys]]
+    for r in con.execute("select m.part, m.candidate, match_part, match_candidate, match_view, match_q "
+                         "from matches as m join " + wanted.format(t="m"), pairs(refs)).fetchall():
+        match_rows[(r[0], r[1], r[2])] = (r[3], r[4], r[5])
+    needed = sorted(set(refs) | {(k[2], int(v[0])) for k, v in match_rows.items()})
+    faces = ", ".join(f"c.face_{k}" for k in range(n))
+    for r in con.execute(f"select c.part, c.candidate, {faces}, c.q, c.level from candidates as c join "
+                         + wanted.format(t="c"), pairs(needed)).fetchall():
+        cand_rows[(r[0], r[1])] = (tuple(r[2:2 + n]), r[2 + n], r[3 + n])
     return cand_rows, match_rows
 
 

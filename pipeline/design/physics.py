@@ -350,7 +350,7 @@ class Plate:
 # --- one placement ---------------------------------------------------------------------------
 
 RANK_SIGN = {"epsilon": 1.0, "sag": -1.0, "load": 1.0}    # larger is better after the sign
-RANK_NEEDS = {"epsilon": ("epsilon",), "sag": ("sag",), "load": ("load",), "targets": ("load", "sag")}
+RANK_NEEDS = {"epsilon": ("epsilon",), "sag": ("sag",), "load": ("load",), "targets": ("epsilon", "load", "sag")}
 
 
 def placement_key(name, faces, transform):
@@ -497,6 +497,14 @@ class Evaluator:
                 "sag_held_area_fraction": r["held_area_fraction"], "sag_reason": None}
 
 
+def safety_shortfall(placements, cfg):
+    """``physics.min_safety_factor`` over the least safety factor of ``placements`` (a list of
+    physics dicts): above 1 the targets are missed whatever the sag (infinite when no
+    clamp force holds a part)."""
+    least = min(float(p["safety_factor"]) for p in placements)
+    return float(cfg["physics"]["min_safety_factor"]) / least if least > 0 else math.inf
+
+
 def targets(placements, cfg):
     """How a grasp's placements (name -> physics) stand against the targets
     ``physics.max_sag_mm`` and ``physics.min_safety_factor``.
@@ -521,7 +529,7 @@ def targets(placements, cfg):
     sag_part = max(sorted(sags), key=lambda n: sags[n])
     safety_part = min(sorted(sfs), key=lambda n: sfs[n])
     sag_ratio = sags[sag_part] / max_sag
-    sf_ratio = min_sf / sfs[safety_part] if sfs[safety_part] > 0 else math.inf
+    sf_ratio = safety_shortfall(list(placements.values()), cfg)
     reasons = []
     if sag_ratio > 1:
         p = placements[sag_part]
@@ -538,6 +546,10 @@ def targets(placements, cfg):
             "reason": "; ".join(reasons) or None}
 
 
+SHORTFALL_CAP = 1e6    # a shortfall past it (a sag of kilometres, no sag at all) ranks as this: the cover's
+#                        integer program compares values in one big-M constraint
+
+
 def rank_value(placements, rank, cfg=None):
     """The worst-part value of ``rank`` over a grasp's placements, signed so that larger is
     better: the least epsilon, minus the largest sag, the least safety factor; for
@@ -545,7 +557,7 @@ def rank_value(placements, rank, cfg=None):
     passes 1 (``cfg`` holds the targets), so that every grasp that meets them ties and q decides."""
     if rank == "targets":
         t = targets(dict(enumerate(placements)), cfg)
-        return 0.0 if t["met"] else -(min(t["shortfall"], 1e300) - 1.0)
+        return 0.0 if t["met"] else -(min(t["shortfall"], SHORTFALL_CAP) - 1.0)
     field = {"epsilon": "epsilon", "sag": "sag_mm", "load": "safety_factor"}[rank]
     # a part with no plate value (no piece held at three points) ranks as an infinite sag
     values = [RANK_SIGN[rank] * (float(p[field]) if p[field] is not None else math.inf) for p in placements]

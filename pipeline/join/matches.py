@@ -90,6 +90,7 @@ import time
 import numpy as np
 
 from ..core import config, progress, rule, sql, store
+from ..core.errors import MemoryLimitError
 from ..core.geometry import position_errors
 from ..search import features
 from . import cover_search
@@ -162,21 +163,67 @@ def params(cfg):
             # the contact cells' polar-angle bins (n >= 4): a cone wide, so a probe reaches 2-3
             "tilt_deg": rule.cone_deg(cfg),
             "clamps": int(cfg["candidates"]["clamps"]),
-            "dims": math.comb(int(cfg["candidates"]["clamps"]), 2)}
+            "dims": math.comb(int(cfg["candidates"]["clamps"]), 2),
+            "memory_gib": float(m["memory_gib"])}
 
 
 def _count(con, table):
     return con.execute(f'select count(*) from "{table}"').fetchall()[0][0]
 
 
+LIST_FAR = 4.0    # lists estimated past this many times matches.memory_gib: the join stops before building them
+
+
+def list_row_bytes(clamps):
+    """The bytes of one row of step 11's lists in DuckDB: 136 of scalars (group id, the
+    part's name, member order, list rank, 12 doubles), 16 per list column (5) and the n >= 4
+    further contacts' values (C(n, 2) - 3 distances, n - 3 chiralities, 3 (n - 3) angles
+    and heights)."""
+    return 216 + 8 * (math.comb(clamps, 2) - 3) + 25 * (clamps - 3)
+
+
+def list_estimate(con, p, level):
+    """The members step 11 will put in the lists of this level, estimated from the groups
+    and the sub-cells they reach (``sql/match/size/list_estimate.sql``) before it runs.
+
+    An estimate past :data:`LIST_FAR` times ``matches.memory_gib`` (times
+    :func:`list_row_bytes`) is checked by counting step 11's rows, streamed, without
+    building them; a count past it too stops the join at once (:class:`MemoryLimitError`),
+    before minutes of spilling. The estimate errs high where the members' own axis tests
+    cut (small lists: up to 160x on step3), so it alone never stops a run."""
+    sql.materialise(con, "match/size/list_estimate", {"level": level, "cone_deg": p["cone_deg"], "u": p["u"]})
+    members = con.execute("select members from list_estimate").fetchall()[0][0]
+    row, budget = list_row_bytes(p["clamps"]), LIST_FAR * p["memory_gib"]
+    if members * row / 2**30 > budget:
+        counted = con.execute("select count(*) from (\n" + sql.text("match/11_lists") + "\n)",
+                              {"level": level, "cone_deg": p["cone_deg"]}).fetchall()[0][0]
+        if counted * row / 2**30 > budget:
+            raise MemoryLimitError(
+                f"matches: the level {level} lists would hold {counted:,} members ({counted * row / 2**30:.3g} GiB, "
+                f"counted before the join builds them), more than {LIST_FAR:g}x its memory budget, "
+                f"matches.memory_gib = {p['memory_gib']:g} GiB; raise it with --set matches.memory_gib=N or lower "
+                "quality.beta; the stages already complete are kept and a rerun continues from them")
+    return members
+
+
+def list_sizes(stats):
+    """Every list step 11 built in a join (:func:`join`'s statistics): ``members``,
+    ``estimate`` (:func:`list_estimate`) and ``bytes_estimate`` (the estimate times
+    :func:`list_row_bytes`), for run.json."""
+    return [{"members": lv["list_members"], "estimate": lv["list_estimate"],
+             "bytes_estimate": lv["list_bytes_estimate"]}
+            for search in stats.get("searches", ()) for lv in search.get("levels", ()) if "list_estimate" in lv]
+
+
 def _rounds(con, p, log, level):
     """Open the probes of table ``asked`` on their lists of this level and test ranks in
     doubling windows (1, 2-3, 4-7, ...); every first hit goes to table ``found``."""
     t = time.perf_counter()
+    estimate = list_estimate(con, p, level)
     n_list = sql.materialise(con, "match/11_lists", {"level": level, "cone_deg": p["cone_deg"]})
     open_probes = sql.materialise(con, "match/12_open")
     asked = _count(con, "asked")
-    log(f"matches: level {level}: {asked:,} probes, lists of {n_list:,} members "
+    log(f"matches: level {level}: {asked:,} probes, lists of {n_list:,} members (estimated {estimate:,.0f}) "
         f"({time.perf_counter() - t:.1f} s)")
     lo, width, rounds, hits_total = 1, 1, 0, 0
     while open_probes:
@@ -198,7 +245,8 @@ def _rounds(con, p, log, level):
         hits_total += hits
         rounds += 1
         lo, width = hi + 1, width * 2
-    return {"probes": asked, "list_members": n_list, "rounds": rounds, "matched": hits_total}
+    return {"probes": asked, "list_members": n_list, "list_estimate": estimate,
+            "list_bytes_estimate": estimate * list_row_bytes(p["clamps"]), "rounds": rounds, "matched": hits_total}
 
 
 def index_cells(con, p, log):

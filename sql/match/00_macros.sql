@@ -38,6 +38,8 @@
 -- as macro arguments they would be recomputed at every use.
 -- range_low / range_high: a side's match range, [s (1 - tol), s (1 + tol)], narrowed to
 -- s -+ 2 pos_tol when the position tolerance is on and tighter.
+-- ordered_share: the share of a sub-cell's members no worse than core_top, as if their
+-- member_order were spread evenly over top_order..last_order (the lists' size estimate).
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
 create or replace temp macro bin_from(side, tol, u) as cast(floor(ln(side * (1 - tol)) / u - 1e-9) as integer);
 create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + tol)) / u + 1e-9) as integer);
@@ -146,3 +148,5 @@ create or replace temp macro tilt_of(polar, w) as cast(floor(polar / w) as integ
 create or replace temp macro tilt_from(polar, cone_deg, w) as tilt_of(greatest(polar - cone_deg, 0.0), w);
 create or replace temp macro tilt_to(polar, cone_deg, w) as
     tilt_of(case when polar >= 90.0 - cone_deg then 90.0 else least(polar + cone_deg, 90.0) end, w);
+create or replace temp macro ordered_share(core_top, top_order, last_order) as
+    (core_top - top_order + 1.0) / (last_order - top_order + 1.0);
