@@ -123,6 +123,17 @@ def test_a_grasp_below_the_safety_factor_gets_no_shell(compared, example_family,
     assert min(pl["safety_factor"] for pl in grasp["placements"].values()) >= floor
 
 
+def test_a_set_none_of_whose_grasps_passes_the_screen_gets_one_solve_of_its_safest(compared, example_family,
+                                                                                     tmp_path):
+    """No grasp reaches physics.min_safety_factor: the set's value is known from one solve,
+    of its grasp with the highest least safety factor, and that grasp is the choice."""
+    top = max(r["least_safety_factor"] for r in compared)
+    ranked, grasp = _rank(example_family, tmp_path / "r", [f"physics.min_safety_factor={2 * top}"])
+    solved = [r for r in ranked if r["shell_order"] is not None]
+    assert len(ranked) == 12 and len(solved) == 1 and solved[0]["least_safety_factor"] == pytest.approx(top)
+    assert grasp["reference"] == {"part": solved[0]["part"], "candidate": solved[0]["candidate"]}
+
+
 @pytest.fixture(scope="module")
 def searched(example_family, tmp_path_factory):
     """The search on the example family with a sag target between n = 3's best and n = 4's

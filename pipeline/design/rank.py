@@ -21,7 +21,9 @@ works in two passes per part set (:func:`_targets`):
 
 1. the screen: the top grasps by q (the same ``cover.physics_top`` or share) get the
    physics that needs no solver, epsilon and the safety factor; a grasp below
-   ``physics.min_safety_factor`` misses the targets whatever its sag, and gets no shell;
+   ``physics.min_safety_factor`` misses the targets whatever its sag, and gets no shell
+   (a part set none of whose grasps passes gets one, of its best by safety factor, when
+   the cover needs its value);
 2. the shells, at most ``cover.targets_top`` per grasp of the cover, of grasps the screen
    kept. Within a part set: the best by q first (it settles the set when it meets them),
    then alternately the best by epsilon and the next by q not yet solved (a spread grasp
@@ -81,7 +83,11 @@ def _evaluate(rows, tables, loaded, cfg, own, evaluator, limit, share=None, log=
 
 def _safe(grasp, cfg):
     """Whether every placement's safety factor reaches ``physics.min_safety_factor``."""
-    return min(p["safety_factor"] for p in grasp["placements"].values()) >= float(cfg["physics"]["min_safety_factor"])
+    return _least_safety(grasp) >= float(cfg["physics"]["min_safety_factor"])
+
+
+def _least_safety(grasp):
+    return min(p["safety_factor"] for p in grasp["placements"].values())
 
 
 def _least_epsilon(grasp):
@@ -100,7 +106,7 @@ class _TargetSet:
         self.build = lambda row, evaluator: _grasp(row, tables, loaded, cfg, own, evaluator)
         self.screen = screen
         self.screened, self.seen, self.solved, self.met = [], set(), {}, None
-        self.queues, self.turn, self._next = None, 0, False
+        self.queues, self.turn, self._next, self.fallback = None, 0, False, False
 
     def _screen_one(self):
         for row in self.rows:
@@ -126,7 +132,11 @@ class _TargetSet:
             while len(self.screened) < self.limit and self._screen_one():
                 if _safe(self.screened[-1][1], self.cfg):
                     return len(self.screened) - 1
-            return None
+            if not self.screened:
+                return None
+            # none passes the screen: one solve, of its best by safety factor, gives its value
+            self.fallback = True
+            return max(range(len(self.screened)), key=lambda i: (_least_safety(self.screened[i][1]), -i))
         if self.queues is None:
             if self.met is not None:
                 return None
@@ -148,14 +158,16 @@ class _TargetSet:
 
     def best(self):
         """(row, grasp, value) of the set's best solved grasp (ties: higher q); with none
-        solved, its first screened, valued by its safety factor alone; None if none."""
+        solved, its first screened, valued as a missing sag (what a cover of it is known to
+        be worth); None when nothing is screened."""
         if self.solved:
             row, g, value, _ = max(self.solved.values(), key=lambda d: (d[2], d[0]["worst_q"]))
             return row, g, value
         if not self.screened:
             return None
-        row, g, value, _ = self.listed()[0]     # unsolved: its sag unknown, it ranks as a missing one
-        return row, g, -(physics.SHORTFALL_CAP - 1.0) if value is None else value
+        # unsolved: its sag unknown, it ranks as a missing one
+        row, g, value, _ = self.listed()[0]
+        return row, g, -(physics.SHORTFALL_CAP - 1.0)
 
     def missed(self):
         """How many of the set's solves missed the targets."""
@@ -163,7 +175,13 @@ class _TargetSet:
 
     def potential(self):
         """The best value the set could still reach: 0 (met) while it is not settled."""
-        return 0.0 if self.upcoming is not None or not self.screened else self.best()[2]
+        if not self.screened:
+            return 0.0
+        if self.upcoming is None:
+            return self.best()[2]
+        if self.fallback and not self.solved:     # no grasp passes the screen: at best its safety factor's
+            return max(v for _, _, v, _ in self.listed())
+        return 0.0
 
     def listed(self):
         """Every grasp screened, in order of q: (row, grasp, value or None, shell order or None)."""
@@ -225,7 +243,8 @@ def _targets(con, rows, chosen, tables, loaded, cfg, own, share, log=lambda m: N
                 upper = cover.minimum_cover([dict(s, rank_value=sets[s["parts"]].potential()
                                                   - TIE * sets[s["parts"]].missed()) for s in known], names,
                                             value="rank_value") or []
-                todo = [sets[c["parts"]] for c in upper if sets[c["parts"]].upcoming is not None]
+                todo = [sets[c["parts"]] for c in upper if sets[c["parts"]].upcoming is not None] or [
+                    sets[c["parts"]] for c in bound if sets[c["parts"]].upcoming is not None]
         if not todo:
             break
         for t in todo[:budget - done]:
