@@ -165,8 +165,7 @@ class _TargetSet:
             return row, g, value
         if not self.screened:
             return None
-        # unsolved: its sag unknown, it ranks as a missing one
-        row, g, value, _ = self.listed()[0]
+        row, g = self.screened[0]          # unsolved: its sag unknown, it ranks as a missing one
         return row, g, -(physics.SHORTFALL_CAP - 1.0)
 
     def missed(self):
@@ -233,8 +232,7 @@ def _targets(con, rows, chosen, tables, loaded, cfg, own, share, log=lambda m: N
                                         value="rank_value") or []
             lower = cover.minimum_cover([dict(s, rank_value=sets[s["parts"]].best()[2]) for s in known], names,
                                         value="rank_value") or []
-            if bound and lower and len(lower) == len(bound) and min(c["rank_value"] for c in lower) >= min(
-                    c["rank_value"] for c in bound):
+            if bound and lower and min(c["rank_value"] for c in lower) >= min(c["rank_value"] for c in bound):
                 # no cover can beat the one known: settle its sets (each its best by q that meets them)
                 todo = [sets[c["parts"]] for c in lower if sets[c["parts"]].upcoming is not None]
             else:

@@ -38,8 +38,10 @@
 -- as macro arguments they would be recomputed at every use.
 -- range_low / range_high: a side's match range, [s (1 - tol), s (1 + tol)], narrowed to
 -- s -+ 2 pos_tol when the position tolerance is on and tighter.
--- ordered_share: the share of a sub-cell's members no worse than core_top, as if their
--- member_order were spread evenly over top_order..last_order (the lists' size estimate).
+-- ordered_share: the share (0..1) of a sub-cell's members no worse than core_top, as if
+-- their member_order were spread evenly over top_order..last_order. bin_share: the share
+-- (0..1) of side bin k (ln side in [k u, (k + 1) u]) inside low..high, as if its members were
+-- spread evenly over ln side (both for the lists' size estimate).
 create or replace temp macro bin_of(side, u) as cast(floor(ln(side) / u) as integer);
 create or replace temp macro bin_from(side, tol, u) as cast(floor(ln(side * (1 - tol)) / u - 1e-9) as integer);
 create or replace temp macro bin_to(side, tol, u) as cast(floor(ln(side * (1 + tol)) / u + 1e-9) as integer);
@@ -149,4 +151,6 @@ create or replace temp macro tilt_from(polar, cone_deg, w) as tilt_of(greatest(p
 create or replace temp macro tilt_to(polar, cone_deg, w) as
     tilt_of(case when polar >= 90.0 - cone_deg then 90.0 else least(polar + cone_deg, 90.0) end, w);
 create or replace temp macro ordered_share(core_top, top_order, last_order) as
-    (core_top - top_order + 1.0) / (last_order - top_order + 1.0);
+    least(1.0, greatest(0.0, (core_top - top_order + 1.0) / (last_order - top_order + 1.0)));
+create or replace temp macro bin_share(low, high, k, u) as
+    greatest(0.0, least(ln(high), (k + 1) * u) - greatest(ln(low), k * u)) / u;
