@@ -175,11 +175,11 @@ LIST_FAR = 4.0    # lists estimated past this many times matches.memory_gib: the
 
 
 def list_row_bytes(clamps):
-    """The bytes of one row of step 11's lists in DuckDB: 136 of scalars (group id, the
-    part's name, member order, list rank, 12 doubles), 16 per list column (5) and the n >= 4
-    further contacts' values (C(n, 2) - 3 distances, n - 3 chiralities, 3 (n - 3) angles
-    and heights)."""
-    return 216 + 8 * (math.comb(clamps, 2) - 3) + 25 * (clamps - 3)
+    """The bytes of one row of step 11's lists in DuckDB: 166 of scalars (group id, the
+    part's name, member order, list rank, 15 doubles, a null one of them 10 bytes as
+    well), 16 per list column (5) and the n >= 4 further contacts' values (C(n, 2) - 3
+    distances, n - 3 chiralities, 3 (n - 3) angles and heights)."""
+    return 246 + 8 * (math.comb(clamps, 2) - 3) + 25 * (clamps - 3)
 
 
 def list_estimate(con, p, level):

@@ -14,6 +14,10 @@
 -- columns, null for n = 3): every further distance within +-tol, every further axis inside
 -- the cone, and no further contact on the opposite side of the reference plane
 -- (chirality -1 against +1, where 0 is a contact within tolerance of the plane).
+-- further_near: the first three further distances (scalar columns further_dist_0..2, null for
+-- n = 3) each within +-tol of the reference's, the same comparison further_match makes on
+-- them, so it is implied by the exact test: a cheap filter before it (on brackets3 at 4 clamps
+-- 183k of the 75M pairs whose three sides match pass it).
 -- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
 -- when there is none).
 -- exact_match: the whole exact test of member m against reference r (grasp_match, further_match and
@@ -74,6 +78,9 @@ create or replace temp macro further_match(
         and list_bool_and(list_transform(range(1, len(r_polar) + 1),
                                          lambda k: axis_cos(r_polar[k], r_azimuth[k], m_polar[k], m_azimuth[k]) >= cos_cone
                                                    and r_chirality[k] * m_chirality[k] >= 0)));
+create or replace temp macro further_near(r_0, r_1, r_2, m_0, m_1, m_2, tol) as
+    r_0 is null
+    or (abs(m_0 - r_0) <= tol * r_0 and abs(m_1 - r_1) <= tol * r_1 and abs(m_2 - r_2) <= tol * r_2);
 create or replace temp macro further_error(r_dist, m_dist) as
     coalesce(list_max(list_transform(range(1, len(r_dist) + 1),
                                      lambda e: abs(m_dist[e] - r_dist[e]) / r_dist[e])), 0.0);

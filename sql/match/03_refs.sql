@@ -3,7 +3,7 @@
 -- that reach the same bins share one group_id, so the work per sub-cell is done once per
 -- group, not once per grasp. Only the references whose first side's range starts in bins
 -- $from_lo..$from_hi (every one, unless the join is split into ranges, pipeline.join.split).
--- plane_x, plane_y: as in members (01_members).
+-- plane_x, plane_y: as in members (01_members). further_dist_0..2: as in the lists (11_lists).
 -- input view: ref_features (the candidates searched); parameters: $tol, $u, $pos_tol, $from_lo, $from_hi
 with reaching as (
     select
@@ -11,6 +11,7 @@ with reaching as (
         side_0, side_1, side_2, polar_0, azimuth_0, polar_1, azimuth_1, polar_2, azimuth_2,
         further_dist, further_chirality, further_polar, further_azimuth, further_height,
         list_sum(further_dist) as further_sum,
+        further_dist[1] as further_dist_0, further_dist[2] as further_dist_1, further_dist[3] as further_dist_2,
         plane_x(side_0, side_1, side_2, further_dist, $pos_tol) as plane_x,
         plane_y(side_0, side_1, side_2, further_dist, $pos_tol) as plane_y,
         bin_from(side_0, $tol, $u) as from_0, bin_to(side_0, $tol, $u) as to_0,

@@ -6,6 +6,8 @@
 -- Level 2: the members worse than core_top, for the pending probes. Sub-cells whose best
 -- member cannot be in the level, and sub-cells and members whose axes no grasp of the
 -- group can match (polar ranges), are left out: no grasp of the group could match them.
+-- further_dist_0..2: the first three further distances as scalars (contact 3's to contacts
+-- 0, 1, 2; null for n = 3), which the hits compare before the exact test (further_near).
 -- input tables: asked, groups, group_cells, sub_cells, members; parameters: $level, $cone_deg
 with wanted as (
     select distinct group_id, match_part, core_top
@@ -37,6 +39,7 @@ select
     m.member_order,
     m.side_0, m.side_1, m.side_2, m.polar_0, m.azimuth_0, m.polar_1, m.azimuth_1, m.polar_2, m.azimuth_2,
     m.further_dist, m.further_chirality, m.further_polar, m.further_azimuth, m.further_height, m.further_sum,
+    m.further_dist[1] as further_dist_0, m.further_dist[2] as further_dist_1, m.further_dist[3] as further_dist_2,
     m.plane_x, m.plane_y,
     row_number() over (partition by c.group_id, c.match_part order by m.member_order) as list_rank
 from useful as c

@@ -1,21 +1,35 @@
 -- matches (n >= 4 clamps), cell_hits (one round): for every probe, the best member of
 -- ranks $lo..$hi of its open cells (cell_open, or with $first only each probe's cell of
--- the best top_order) that passes the exact test (exact_match).
+-- the best top_order) that passes the exact test (exact_match). As in the hits (13_hits),
+-- the pairs whose three sides and first three further distances match are found first
+-- (near, from the scalar columns only), and only those get the exact test; cell_members
+-- is ordered by cell_rank, so the members of ranks $lo..$hi are read, not the table.
 -- input tables: cell_open, refs, cell_members; parameters: $lo, $hi, $first,
 -- $tol, $cos_cone, $pos_tol
 with tested as (
     select *
     from cell_open
     qualify not $first or row_number() over (partition by part, candidate, match_part order by top_order) = 1
+),
+near as materialized (
+    select o.part, o.candidate, o.match_part, o.cell_id, m.cell_rank
+    from tested as o
+    join refs as r
+        on r.part = o.part and r.candidate = o.candidate
+    join cell_members as m
+        on m.cell_id = o.cell_id and m.cell_rank between $lo and $hi
+    where abs(m.side_0 - r.side_0) <= $tol * r.side_0
+      and abs(m.side_1 - r.side_1) <= $tol * r.side_1
+      and abs(m.side_2 - r.side_2) <= $tol * r.side_2
+      and further_near(r.further_dist_0, r.further_dist_1, r.further_dist_2,
+                       m.further_dist_0, m.further_dist_1, m.further_dist_2, $tol)
 )
-select o.part, o.candidate, o.match_part, min(m.member_order) as member_order
-from tested as o
+select n.part, n.candidate, n.match_part, min(m.member_order) as member_order
+from near as n
 join refs as r
-    on r.part = o.part and r.candidate = o.candidate
-join range($lo, $hi + 1) as k
-    on true
+    on r.part = n.part and r.candidate = n.candidate
 join cell_members as m
-    on m.cell_id = o.cell_id and m.cell_rank = k.range
+    on m.cell_id = n.cell_id and m.cell_rank = n.cell_rank and m.cell_rank between $lo and $hi
 where exact_match(
     r.side_0, r.side_1, r.side_2, r.polar_0, r.azimuth_0, r.polar_1, r.azimuth_1, r.polar_2, r.azimuth_2,
     r.further_dist, r.further_chirality, r.further_polar, r.further_azimuth, r.further_height, r.plane_x, r.plane_y,
