@@ -358,7 +358,7 @@ def top_window(w, cfg, v_hi, progress=None):
             if _turned(w, cfg):
                 _frame_window(w, cfg, v_lo, v_hi, progress)
             else:
-                count_window(w, cfg, v_hi, v_lo=v_lo)
+                count_window(w, cfg, v_hi, progress, v_lo=v_lo)
                 fill(w, cfg, v_hi)
             return
     # the fill pass's order (first contact, then the walk's: lexicographic), whatever
