@@ -22,16 +22,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
 
-FAMILIES = {
-    "blanks4": SHARED / "parts" / "blanks4",
-    "doors4": SHARED / "parts" / "doors4",
-    "step3": SHARED / "parts" / "step3",
-    "brackets3": SHARED / "parts" / "brackets3",
-    "openamr": SHARED / "real" / "openamr",
-}
+from families import FAMILIES  # noqa: E402
+
+DEFAULT = "blanks4,doors4,step3,brackets3,openamr"
 
 
 def child(name, tolerance):
@@ -62,7 +57,7 @@ def child(name, tolerance):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=1)
-    ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--families", default=DEFAULT)
     ap.add_argument("--tolerances", default="0,15")
     ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "position.json"))
     ap.add_argument("--child", nargs=2, default=None)

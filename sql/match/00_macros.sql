@@ -14,10 +14,12 @@
 -- columns, null for n = 3): every further distance within +-tol, every further axis inside
 -- the cone, and no further contact on the opposite side of the reference plane
 -- (chirality -1 against +1, where 0 is a contact within tolerance of the plane).
+-- sides_within: the three sides of member m each within +-tol of the reference's (part of grasp_match).
 -- further_near: the first three further distances (scalar columns further_dist_0..2, null for
 -- n = 3) each within +-tol of the reference's, the same comparison further_match makes on
 -- them, so it is implied by the exact test: a cheap filter before it (on brackets3 at 4 clamps
--- 183k of the 75M pairs whose three sides match pass it).
+-- 183k of the 75M pairs whose three sides match pass it). near_match: both, the scalar filter
+-- the hits apply before the exact test (13_hits, cell_hits).
 -- further_error / further_cos: the worst further distance error and axis |cos| (0 and 1
 -- when there is none).
 -- exact_match: the whole exact test of member m against reference r (grasp_match, further_match and
@@ -60,13 +62,15 @@ create or replace temp macro axes_within(
     polar_gap(a_lo_0, a_hi_0, b_lo_0, b_hi_0) <= cone_deg
     and polar_gap(a_lo_1, a_hi_1, b_lo_1, b_hi_1) <= cone_deg
     and polar_gap(a_lo_2, a_hi_2, b_lo_2, b_hi_2) <= cone_deg;
+create or replace temp macro sides_within(r_side_0, r_side_1, r_side_2, m_side_0, m_side_1, m_side_2, tol) as
+    abs(m_side_0 - r_side_0) <= tol * r_side_0
+    and abs(m_side_1 - r_side_1) <= tol * r_side_1
+    and abs(m_side_2 - r_side_2) <= tol * r_side_2;
 create or replace temp macro grasp_match(
         r_side_0, r_side_1, r_side_2, r_polar_0, r_azimuth_0, r_polar_1, r_azimuth_1, r_polar_2, r_azimuth_2,
         m_side_0, m_side_1, m_side_2, m_polar_0, m_azimuth_0, m_polar_1, m_azimuth_1, m_polar_2, m_azimuth_2,
         tol, cos_cone) as
-    abs(m_side_0 - r_side_0) <= tol * r_side_0
-    and abs(m_side_1 - r_side_1) <= tol * r_side_1
-    and abs(m_side_2 - r_side_2) <= tol * r_side_2
+    sides_within(r_side_0, r_side_1, r_side_2, m_side_0, m_side_1, m_side_2, tol)
     and axis_cos(r_polar_0, r_azimuth_0, m_polar_0, m_azimuth_0) >= cos_cone
     and axis_cos(r_polar_1, r_azimuth_1, m_polar_1, m_azimuth_1) >= cos_cone
     and axis_cos(r_polar_2, r_azimuth_2, m_polar_2, m_azimuth_2) >= cos_cone;
@@ -81,6 +85,10 @@ create or replace temp macro further_match(
 create or replace temp macro further_near(r_0, r_1, r_2, m_0, m_1, m_2, tol) as
     r_0 is null
     or (abs(m_0 - r_0) <= tol * r_0 and abs(m_1 - r_1) <= tol * r_1 and abs(m_2 - r_2) <= tol * r_2);
+create or replace temp macro near_match(
+        r_side_0, r_side_1, r_side_2, r_0, r_1, r_2, m_side_0, m_side_1, m_side_2, m_0, m_1, m_2, tol) as
+    sides_within(r_side_0, r_side_1, r_side_2, m_side_0, m_side_1, m_side_2, tol)
+    and further_near(r_0, r_1, r_2, m_0, m_1, m_2, tol);
 create or replace temp macro further_error(r_dist, m_dist) as
     coalesce(list_max(list_transform(range(1, len(r_dist) + 1),
                                      lambda e: abs(m_dist[e] - r_dist[e]) / r_dist[e])), 0.0);

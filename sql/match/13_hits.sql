@@ -1,7 +1,7 @@
 -- matches, step 13 (one round), hits: for every open probe, the first member of its
 -- list within ranks $lo..$hi that passes the exact test (exact_match); that member is its
 -- best match. The pairs whose three sides and first three further distances (n >= 4
--- clamps, scalars: further_near) match are found first, cheap filters the test implies,
+-- clamps, scalars: near_match) match are found first, cheap filters the test implies,
 -- from the few columns they read (near, materialized: a join that carried every feature
 -- column, lists among them, through every pair of the rank window cost 2.6x as much on
 -- brackets3 at 4 clamps); only those pairs get the exact test.
@@ -13,11 +13,8 @@ with near as materialized (
         on r.part = o.part and r.candidate = o.candidate
     join lists as l
         on l.group_id = o.group_id and l.match_part = o.match_part and l.list_rank between $lo and $hi
-    where abs(l.side_0 - r.side_0) <= $tol * r.side_0
-      and abs(l.side_1 - r.side_1) <= $tol * r.side_1
-      and abs(l.side_2 - r.side_2) <= $tol * r.side_2
-      and further_near(r.further_dist_0, r.further_dist_1, r.further_dist_2,
-                       l.further_dist_0, l.further_dist_1, l.further_dist_2, $tol)
+    where near_match(r.side_0, r.side_1, r.side_2, r.further_dist_0, r.further_dist_1, r.further_dist_2,
+                     l.side_0, l.side_1, l.side_2, l.further_dist_0, l.further_dist_1, l.further_dist_2, $tol)
 )
 select n.part, n.candidate, n.match_part, min(l.member_order) as member_order
 from near as n

@@ -2,8 +2,9 @@
 -- ranks $lo..$hi of its open cells (cell_open, or with $first only each probe's cell of
 -- the best top_order) that passes the exact test (exact_match). As in the hits (13_hits),
 -- the pairs whose three sides and first three further distances match are found first
--- (near, from the scalar columns only), and only those get the exact test; cell_members
--- is ordered by cell_rank, so the members of ranks $lo..$hi are read, not the table.
+-- (near, from the scalar columns only: near_match), and only those get the exact test;
+-- cell_members is ordered by cell_rank, so the members of ranks $lo..$hi are read, not the
+-- table.
 -- input tables: cell_open, refs, cell_members; parameters: $lo, $hi, $first,
 -- $tol, $cos_cone, $pos_tol
 with tested as (
@@ -18,11 +19,8 @@ near as materialized (
         on r.part = o.part and r.candidate = o.candidate
     join cell_members as m
         on m.cell_id = o.cell_id and m.cell_rank between $lo and $hi
-    where abs(m.side_0 - r.side_0) <= $tol * r.side_0
-      and abs(m.side_1 - r.side_1) <= $tol * r.side_1
-      and abs(m.side_2 - r.side_2) <= $tol * r.side_2
-      and further_near(r.further_dist_0, r.further_dist_1, r.further_dist_2,
-                       m.further_dist_0, m.further_dist_1, m.further_dist_2, $tol)
+    where near_match(r.side_0, r.side_1, r.side_2, r.further_dist_0, r.further_dist_1, r.further_dist_2,
+                     m.side_0, m.side_1, m.side_2, m.further_dist_0, m.further_dist_1, m.further_dist_2, $tol)
 )
 select n.part, n.candidate, n.match_part, min(m.member_order) as member_order
 from near as n
