@@ -51,7 +51,10 @@ def _pipeline(parts, config, sets, out, limit=None):
         rc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             timeout=limit).returncode
     except subprocess.TimeoutExpired:
-        done = json.loads((out / "manifest.json").read_text()).get("stages", {})
+        # a first run stopped early has no current generation yet: its manifest is the one
+        # it was building (pipeline.core.generations), if it got that far
+        manifest = next((m for m in (out / "building" / "manifest.json", out / "manifest.json") if m.exists()), None)
+        done = json.loads(manifest.read_text()).get("stages", {}) if manifest else {}
         from pipeline.run import STAGES
         return {"timed_out": next(s.name for s in STAGES if s.name not in done), "limit": limit}
     wall = time.perf_counter() - t

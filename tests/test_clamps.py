@@ -350,14 +350,31 @@ def _cfg(nc, *more):
                               "matches.friction=0.7", *more])
 
 
-@pytest.fixture(params=["contact cells", "group lists"])
+@pytest.fixture(params=["contact cells", "group lists", "lists, then the cells"])
 def search_path(request, monkeypatch):
-    """Both n >= 4 searches: the contact cells (every search, here) and the group lists
-    (steps 11-15: every search of fewer than matches.CELL_PROBES probes, here all)."""
+    """Every n >= 4 search: the contact cells (every search, here), the group lists
+    (steps 11-15: every search of fewer than matches.CELL_PROBES probes whose lists are
+    short, here all), and the lists at level 1 with the cells for the probes left to
+    level 2 (lists past matches.LISTS_PAST times the members: here level 2's estimate
+    is taken as a billion times the real one)."""
     from pipeline.join import matches
 
-    monkeypatch.setattr(matches, "CELL_PROBES", 0 if request.param == "contact cells" else 10**12)
-    return request.param
+    lists = request.param != "contact cells"
+    monkeypatch.setattr(matches, "CELL_PROBES", 10**12 if lists else 0)
+    monkeypatch.setattr(matches, "LISTS_PAST", math.inf)
+    searched = {"path": request.param, "cells": 0}
+    if request.param == "lists, then the cells":
+        estimate, cells = matches.list_estimate, matches._cells
+        monkeypatch.setattr(matches, "LISTS_PAST", 1.0)
+        monkeypatch.setattr(matches, "list_estimate",
+                            lambda con, p, level: estimate(con, p, level) + (1e18 if level == 2 else 0))
+
+        def counted(*args):
+            searched["cells"] += 1
+            return cells(*args)
+
+        monkeypatch.setattr(matches, "_cells", counted)
+    return searched
 
 
 @pytest.mark.parametrize("nc", [4, 5])
@@ -396,6 +413,8 @@ def test_bounded_mode_without_a_common_grasp_finds_the_cover_for_4_clamps(tmp_pa
     assert best_common(want, qs, list(fam)) is None and stats["searched"] == "cover"
     assert all(want[k] == v for k, v in got.items())            # what it searched, exactly
     assert sum(s.get("refuted", 0) for s in stats["searches"]) > 0
+    if search_path["path"] == "lists, then the cells":
+        assert search_path["cells"] > 0, "some probes should have been left to level 2"
     chosen = {k[:2] for k in got} | {tuple(s) for s in stats["singletons"]}
     assert _cover_of(got, qs, chosen) == _cover_of(want, qs, qs)
 

@@ -188,11 +188,18 @@ def list_estimate(con, p, level):
 
     An estimate past :data:`LIST_FAR` times ``matches.memory_gib`` (times
     :func:`list_row_bytes`) is checked by counting step 11's rows, streamed, without
-    building them; a count past it too stops the join at once (:class:`MemoryLimitError`),
-    before minutes of spilling. The estimate errs high where the members' own axis tests
-    cut (small lists: up to 160x on step3), so it alone never stops a run."""
+    building them; a count past it too stops the join at once (:class:`MemoryLimitError`,
+    :func:`check_list_size`), before minutes of spilling. The estimate errs high where the
+    members' own axis tests cut (small lists: up to 160x on step3), so it alone never
+    stops a run."""
     sql.materialise(con, "match/size/list_estimate", {"level": level, "cone_deg": p["cone_deg"], "u": p["u"]})
-    members = con.execute("select members from list_estimate").fetchall()[0][0]
+    return con.execute("select members from list_estimate").fetchall()[0][0]
+
+
+def check_list_size(con, p, level, members):
+    """Stop the join (:class:`MemoryLimitError`) before step 11 builds lists far past its
+    memory budget, when the estimate ``members`` (:func:`list_estimate`) and then the
+    count are past it."""
     row, budget = list_row_bytes(p["clamps"]), LIST_FAR * p["memory_gib"]
     if members * row / 2**30 > budget:
         counted = con.execute("select count(*) from (\n" + sql.text("match/11_lists") + "\n)",
@@ -203,7 +210,6 @@ def list_estimate(con, p, level):
                 f"counted before the join builds them), more than {LIST_FAR:g}x its memory budget, "
                 f"matches.memory_gib = {p['memory_gib']:g} GiB; raise it with --set matches.memory_gib=N or lower "
                 "quality.beta; the stages already complete are kept and a rerun continues from them")
-    return members
 
 
 def list_sizes(stats):
@@ -215,11 +221,12 @@ def list_sizes(stats):
             for search in stats.get("searches", ()) for lv in search.get("levels", ()) if "list_estimate" in lv]
 
 
-def _rounds(con, p, log, level):
-    """Open the probes of table ``asked`` on their lists of this level and test ranks in
-    doubling windows (1, 2-3, 4-7, ...); every first hit goes to table ``found``."""
+def _rounds(con, p, log, level, estimate):
+    """Open the probes of table ``asked`` on their lists of this level (``estimate``: their
+    members, :func:`list_estimate`) and test ranks in doubling windows (1, 2-3, 4-7, ...);
+    every first hit goes to table ``found``."""
     t = time.perf_counter()
-    estimate = list_estimate(con, p, level)
+    check_list_size(con, p, level, estimate)
     n_list = sql.materialise(con, "match/11_lists", {"level": level, "cone_deg": p["cone_deg"]})
     open_probes = sql.materialise(con, "match/12_open")
     asked = _count(con, "asked")
@@ -260,13 +267,25 @@ def index_cells(con, p, log):
 
 
 CELL_ROUND_ROWS = 1 << 22
-CELL_PROBES = 20000    # n >= 4: a search of fewer probes walks the group lists (steps 11-15), which
-                       # a few probes do at once; more probes search the contact cells, indexed once
+CELL_PROBES = 2000     # n >= 4: a search of this many probes or more searches the contact cells,
+                       # indexed once (about 1 s per million members) and then used by every later
+                       # search; fewer probes walk the group lists (steps 11-15), which a few probes
+                       # do at once (brackets3 at 4 clamps: 0.4-0.7 ms a probe in the lists, 0.05 ms
+                       # in the cells, whose index took 2 s; the planted plates' 6 probes take 0.1 s)
+LISTS_PAST = 1.0       # n >= 4: a level whose lists would hold this many times the members (all
+                       # parts' views, the rows the cells index) or more searches the cells instead
 
 
 def _exists(con, table):
     return bool(con.execute("select count(*) from information_schema.tables where table_name = $1",
                             [table]).fetchall()[0][0])
+
+
+def _cells(con, p, log):
+    """:func:`_cell_rounds`, indexing the contact cells first if they are not."""
+    if not _exists(con, "contact_cells"):
+        index_cells(con, p, log)
+    return _cell_rounds(con, p, log)
 
 
 def _cell_rounds(con, p, log):
@@ -316,17 +335,29 @@ def _cell_rounds(con, p, log):
 
 
 def _probe(con, p, log):
-    """Find the best match of every probe of view ``asked`` (the contact cells for many
-    probes of n >= 4 clamps, the group lists otherwise); rows go to ``found``. Returns the
-    levels' statistics."""
-    if p["clamps"] >= 4 and _count(con, "asked") >= CELL_PROBES:
-        if not _exists(con, "contact_cells"):
-            index_cells(con, p, log)
-        return [_cell_rounds(con, p, log)]
-    levels = [_rounds(con, p, log, 1)]
-    if sql.materialise(con, "match/15_pending"):
-        con.execute("create or replace temp view asked as select * from pending").fetchall()
-        levels.append(_rounds(con, p, log, 2))
+    """Find the best match of every probe of view ``asked``; rows go to ``found``. Returns
+    the levels' statistics.
+
+    For n >= 4 clamps the probes search the contact cells (:func:`_cell_rounds`) once they
+    are indexed, or when there are :data:`CELL_PROBES` or more, or when a level's lists
+    would hold :data:`LISTS_PAST` times the rows of the index (``members``) or more: the
+    lists of a few probes that match nothing can be longer than every member together,
+    4.7 million of 2.0 million on step3 at 4 clamps. Otherwise they walk the group lists,
+    level 1 and then level 2 (steps 11-15)."""
+    cells = p["clamps"] >= 4
+    if cells and (_exists(con, "contact_cells") or _count(con, "asked") >= CELL_PROBES):
+        return [_cells(con, p, log)]
+    levels = []
+    for level in (1, 2):
+        if level == 2:
+            if not sql.materialise(con, "match/15_pending"):
+                break
+            con.execute("create or replace temp view asked as select * from pending").fetchall()
+        estimate = list_estimate(con, p, level)
+        if cells and estimate >= LISTS_PAST * _count(con, "members"):
+            levels.append(_cells(con, p, log))
+            break
+        levels.append(_rounds(con, p, log, level, estimate))
     return levels
 
 
