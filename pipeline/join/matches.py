@@ -44,7 +44,8 @@ For n >= 4 clamps two more steps cut the work to the candidates near a match:
   prefixes (:func:`index_keys`; one distance at a time, bins one tolerance range wide)
   refutes the (grasp, part) pairs no candidate can match; table ``ruled_out`` keeps them
   out of step 10;
-* ``sql/match/n_clamps/`` (in place of steps 11-15, :func:`_cell_rounds`): each member in
+* ``sql/match/n_clamps/`` (in place of steps 11-15 for all but small searches,
+  :func:`_probe`, :func:`_cell_rounds`): each member in
   its *contact cell* (the side bins of contacts 0-2, the bins of contact 3's three
   distances, the polar-angle bins of contacts 0-2); a probe reaches the occupied cells its
   ranges reach, tests first the best member of its best cell, then every cell it still
