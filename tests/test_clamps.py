@@ -103,7 +103,9 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
     for w in (one, counted):
         quality.part_maximum(w, quality.sample_subsets(w.points, cfg, 1000, np.random.default_rng(0)), cfg)
     v_hi = one.v_max * (1 + quality.TIE)
-    quality.top_window(one, cfg, v_hi)
+    filled = []                     # the tie fallback's fill reports its rows (beta 15: no tie, no fill)
+    quality.top_window(one, cfg, v_hi, fill_progress=lambda done, n: filled.append((done, n)))
+    assert (filled[-1] == (13, 13)) if beta != 15 else not filled
     quality.count_window(counted, cfg, v_hi)
     quality.fill(counted, cfg, v_hi)
     assert (one.v_min_part, one.key_min_part, one.beta_exceeded) == \
@@ -124,7 +126,9 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
     own = quality.prepare({"p": band})[0]
     own.frame = own.frame_order = None
     quality.part_maximum(own, quality.sample_subsets(own.points, cfg, 1000, np.random.default_rng(0)), cfg)
-    quality.top_window(own, cfg, v_hi)
+    filled.clear()
+    quality.top_window(own, cfg, v_hi, fill_progress=lambda done, n: filled.append((done, n)))
+    assert filled[-1] == (13, 13)
     assert (one.v_lo, one.bin_lo, one.v_min_part) == (own.v_lo, own.bin_lo, own.v_min_part)
     assert np.array_equal(one.hist.sum(axis=0), own.hist.sum(axis=0))
     assert np.array_equal(one.subsets, own.subsets) and np.array_equal(one.values, own.values)
@@ -163,6 +167,24 @@ def test_kernel_passes_agree_with_numpy_on_every_subset(measure, shape):
                                                 np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
         assert np.array_equal(counts, cap)
         assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
+
+
+def test_the_fill_reports_its_rows_and_writes_the_same_in_any_chunks():
+    """The n >= 4 fill (a tie fallback's: a minute on openamr's Wheel bracket) reports rows
+    done as it goes, up to every row, and its chunks do not change what it writes."""
+    pts = _outline(np.random.default_rng(5), 30)
+    v, _ = _all_values(pts, 4, 5.0, 0.05, "trace")
+    lo, hi = np.quantile(v, 0.5), v.max() * (1 + 1e-9)
+    hist = subsets.histogram_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8)
+    offsets = np.concatenate([[0], np.cumsum(hist[:, 3:].sum(axis=1, dtype=np.int64))]).astype(np.int64)
+    seen = []
+    got = subsets.fill_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8, 3, offsets, progress=lambda d, n: seen.append((d, n)))
+    assert seen[0] == (0, 30) and seen[-1] == (30, 30) and len(seen) > 10
+    assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))
+    whole = subsets.fill_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8, 3, offsets, chunks=1)
+    assert len(got[0]) == offsets[-1] > 1000
+    for a, b in zip(got, whole):
+        assert np.array_equal(a, b)
 
 
 @pytest.mark.parametrize("measure,shape,rank", [(0, _cloud, 40), (1, _cloud, 40), (1, _outline, 40),

@@ -106,12 +106,13 @@ def _histogram_pass(points, cfg, v_lo, v_hi, progress):
                                   progress=progress)
 
 
-def _fill_pass(points, cfg, v_lo, v_hi, bin_lo, offsets):
+def _fill_pass(points, cfg, v_lo, v_hi, bin_lo, offsets, progress):
     spacing, height, measure = _params(cfg)
     nbins = cfg["quality"]["histogram_bins"]
-    if clamps(cfg) == 3:
+    if clamps(cfg) == 3:                # (the triples' fill takes seconds: no progress)
         return triples.fill_pass(points, spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets)
-    return subsets.fill_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets)
+    return subsets.fill_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets,
+                             progress=progress)
 
 
 @dataclass
@@ -274,11 +275,12 @@ def _boundary_bin(counts, beta):
     return int(over[-1]) if len(over) else 0
 
 
-def fill(w, cfg, v_hi):
-    """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi``; set its threshold."""
+def fill(w, cfg, v_hi, progress=None):
+    """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi`` (n >= 4: rows
+    reported to ``progress``); set its threshold."""
     cap = w.hist[:, w.bin_lo:].sum(axis=1, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(cap)]).astype(np.int64)
-    grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets)
+    grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets, progress)
     if not np.array_equal(counts, cap):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
     w.subsets, w.values = grasps, values
@@ -308,14 +310,14 @@ def threshold(w, cfg, v_hi):
         w.key_min_part = int(keys.min()) if len(keys) else 0
 
 
-def _frame_window(w, cfg, v_lo, v_hi, progress=None):
+def _frame_window(w, cfg, v_lo, v_hi, progress=None, fill_progress=None):
     """:func:`count_window` from ``v_lo`` and :func:`fill` for a flat part, walked in its
     principal frame (:func:`pipeline.search.subsets.frame_range`): the same grasps, their
     histogram binned from the exact values."""
     spacing, height, measure = _params(cfg)
     beta, nbins = cfg["quality"]["beta"], cfg["quality"]["histogram_bins"]
     values, grasps = subsets.frame_range(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure,
-                                         v_lo, v_hi, progress=progress)
+                                         v_lo, v_hi, progress=progress, fill_progress=fill_progress)
     bins = np.minimum(((values - v_lo) * (nbins / (v_hi - v_lo))).astype(np.int64), nbins - 1)
     hist = np.bincount(bins, minlength=nbins)
     w.v_lo, w.hist, w.bin_lo = v_lo, hist.astype(np.uint32)[None, :], _boundary_bin(hist, beta)
@@ -324,7 +326,7 @@ def _frame_window(w, cfg, v_lo, v_hi, progress=None):
     threshold(w, cfg, v_hi)
 
 
-def top_window(w, cfg, v_hi, progress=None):
+def top_window(w, cfg, v_hi, progress=None, fill_progress=None):
     """n >= 4: part ``w``'s beta + 1 largest grasps up to ``v_hi`` in one pass
     (:func:`pipeline.search.subsets.top_pass`; for the trace measure
     :func:`pipeline.search.subsets.frame_top`, the same grasps), its threshold, and the
@@ -337,7 +339,8 @@ def top_window(w, cfg, v_hi, progress=None):
     Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the pass may have
     left out decide, so the range from that value down by two tie widths
     is counted and filled exactly instead (:func:`count_window`, :func:`fill`; a flat
-    part in its principal frame, :func:`_frame_window`).
+    part in its principal frame, :func:`_frame_window`). The passes report their rows to
+    ``progress``, that fill to ``fill_progress``.
     """
     beta = cfg["quality"]["beta"]
     nbins = cfg["quality"]["histogram_bins"]
@@ -356,10 +359,10 @@ def top_window(w, cfg, v_hi, progress=None):
         if keys[1] == keys[0]:
             v_lo = max(0.0, float(values.min()) - 2 * TIE * v_hi)
             if _turned(w, cfg):
-                _frame_window(w, cfg, v_lo, v_hi, progress)
+                _frame_window(w, cfg, v_lo, v_hi, progress, fill_progress)
             else:
                 count_window(w, cfg, v_hi, progress, v_lo=v_lo)
-                fill(w, cfg, v_hi)
+                fill(w, cfg, v_hi, fill_progress)
             return
     # the fill pass's order (first contact, then the walk's: lexicographic), whatever
     # order the heaps and the merges left
@@ -414,7 +417,7 @@ def count_and_fill(w, cfg, v_hi, log, what="counting"):
     progress line's name for the pass); returns ``w``."""
     progress = Progress(log, f"quality: part {w.name}: {what}")
     if clamps(cfg) >= 4:
-        top_window(w, cfg, v_hi, progress)
+        top_window(w, cfg, v_hi, progress, Progress(log, f"quality: part {w.name}: filling"))
     else:
         count_window(w, cfg, v_hi, progress)
         fill(w, cfg, v_hi)

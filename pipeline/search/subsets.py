@@ -450,10 +450,13 @@ def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbin
                   v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0, val)
 
 
-@njit(parallel=True, cache=True, fastmath=FASTMATH)
-def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets):
+def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, progress=None,
+              chunks=16):
     """Write every valid ``nc``-subset of bin ``>= bin_lo`` with measure ``<= v_hi`` (as
     :func:`pipeline.search.triples.fill_pass`; ``offsets`` from the histogram's counts).
+    Rows (first contacts) run in ``chunks``, as :func:`histogram_pass`'s, each row writing
+    only its own rows ``offsets[i]..offsets[i + 1] - 1``, so the result does not depend on
+    the chunks; ``progress(done, n)`` is called after each.
 
     Returns
     -------
@@ -463,18 +466,36 @@ def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin
     counts : (n,) int64
     """
     n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi = _columns(points)
     total = offsets[n]
     subsets = np.empty((total, nc), dtype=np.int32)
     values = np.empty(total, dtype=np.float64)
     counts = np.zeros(n, dtype=np.int64)
+    pairs = (n + 1) // 2
+    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    if progress is not None and n:
+        progress(0, n)                  # the pass starts: its rate is timed from here
+    for t0, t1 in zip(edges[:-1], edges[1:]):
+        _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, subsets, values,
+                   counts, t0, t1)
+        if progress is not None:
+            progress(min(n, 2 * int(t1)), n)
+    return subsets, values, counts
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, subsets, values,
+               counts, t0, t1):
+    """:func:`fill_pass` on the row pairs ``t0..t1-1``, into ``subsets``, ``values`` and
+    ``counts``."""
+    n = points.shape[0]
+    x, y, z, slo, shi, blo, bhi = _columns(points)
     scale = nbins / (v_hi - v_lo)
     v_cut = v_lo + bin_lo / scale
     cut = v_cut * (1.0 - SLACK) - 1e-300
     top = v_hi * (1.0 + SLACK)
     reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
     hist = np.zeros((1, 1), dtype=np.uint32)
-    for t in prange((n + 1) // 2):
+    for t in prange(t0, t1):
         for side in range(2):
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0 or offsets[i] == offsets[i + 1]:
@@ -483,7 +504,6 @@ def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin
                          measure, cut, top, reach2, MODE_FILL, v_lo, scale, nbins, bin_lo, hist, subsets,
                          values, offsets[i], offsets[i + 1], values)
             counts[i] = w - offsets[i]
-    return subsets, values, counts
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -620,22 +640,25 @@ def _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure,
     return values[keep], subs[keep]
 
 
-def _frame_fill(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None):
+def _frame_fill(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None, fill_progress=None):
     """Every valid ``nc``-subset of ``frame`` in ``[v_lo, v_hi]`` under the limits given
-    (the caller's widened ones): counted (:func:`histogram_pass`, one bin), then written
-    (:func:`fill_pass`). Returns the subsets (rows of ``frame``) and their values there."""
+    (the caller's widened ones): counted (:func:`histogram_pass`, one bin, reported to
+    ``progress``), then written (:func:`fill_pass`, to ``fill_progress``). Returns the
+    subsets (rows of ``frame``) and their values there."""
     hist = histogram_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, progress=progress)
     offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
-    rows, walked, _ = fill_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, 0, offsets)
+    rows, walked, _ = fill_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, 0, offsets,
+                                progress=fill_progress)
     return rows, walked
 
 
-def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None):
+def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None,
+                fill_progress=None):
     """Every valid ``nc``-subset of ``points`` with measure in ``[v_lo, v_hi]`` (those
     :func:`histogram_pass` counts and :func:`fill_pass` writes there), walked on ``frame``
     (:func:`principal_frame`) for the trace measure: counted and filled on the range and
     limits widened by :data:`FRAME_NOISE`, then measured on ``points`` and held to the
-    exact ones.
+    exact ones. The count reports to ``progress``, the fill to ``fill_progress``.
 
     Returns
     -------
@@ -647,7 +670,7 @@ def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, 
     _trace_only("frame_range", measure)
     g = FRAME_NOISE
     rows, walked = _frame_fill(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, v_lo * (1 - g),
-                               v_hi * (1 + g), progress)
+                               v_hi * (1 + g), progress, fill_progress)
     values, subs = _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, v_lo,
                                _kept_below(v_hi))
     lex = np.lexsort(subs.T[::-1]) if len(subs) else np.arange(0)
