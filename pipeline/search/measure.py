@@ -2,7 +2,7 @@
 :mod:`pipeline.search.subsets`, :mod:`pipeline.search.cells`): the measure and validity of
 one triple, the squared coordinate differences of a pair, the bounding boxes of sorted
 points that the branch and bound prunes with, and the pairing of rows that balances the
-parallel loops.
+parallel loops and the chunks a pass's driver runs them in (reporting its progress).
 
 A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
 near-collinear: the height onto its longest side is ``>= height_ratio`` times that side.
@@ -120,3 +120,18 @@ def row_of(t, side, n):
     if i == t:
         return -1
     return i
+
+
+def row_chunks(n, chunks, progress):
+    """The row pairs ``t0..t1-1`` (rows ``t`` and ``n - 1 - t``, :func:`row_of`) of a pass
+    over ``n`` rows in at most ``chunks`` parts, each one parallel call of a kernel,
+    reporting ``progress(rows done, n)`` as the pass starts (its rate is timed from there)
+    and after each part."""
+    pairs = (n + 1) // 2
+    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
+    if progress is not None and n:
+        progress(0, n)
+    for t0, t1 in zip(edges[:-1], edges[1:]):
+        yield t0, t1
+        if progress is not None:
+            progress(min(n, 2 * int(t1)), n)

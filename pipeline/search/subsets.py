@@ -45,7 +45,7 @@ triple decides).
 import numpy as np
 from numba import njit, prange
 
-from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_of, suffix_boxes
+from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_chunks, row_of, suffix_boxes
 
 MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
 FRAME_EXTRA = 1 / 64  # frame_top keeps this fraction more than asked (64 at least): the float
@@ -421,15 +421,10 @@ def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins
     """
     n = points.shape[0]
     hist = np.zeros((n, nbins), dtype=np.uint32)
-    pairs = (n + 1) // 2
-    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
-    if progress is not None and n:
-        progress(0, n)                  # the pass starts: its rate is timed from here
-    for t0, t1 in zip(edges[:-1], edges[1:]):
+    for t0, t1 in row_chunks(n, chunks, progress):
         _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
-        if progress is not None:
-            progress(min(n, 2 * int(t1)), n)
     return hist
+
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -470,15 +465,9 @@ def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin
     subsets = np.empty((total, nc), dtype=np.int32)
     values = np.empty(total, dtype=np.float64)
     counts = np.zeros(n, dtype=np.int64)
-    pairs = (n + 1) // 2
-    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
-    if progress is not None and n:
-        progress(0, n)                  # the pass starts: its rate is timed from here
-    for t0, t1 in zip(edges[:-1], edges[1:]):
+    for t0, t1 in row_chunks(n, chunks, progress):
         _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, subsets, values,
                    counts, t0, t1)
-        if progress is not None:
-            progress(min(n, 2 * int(t1)), n)
     return subsets, values, counts
 
 

@@ -21,7 +21,8 @@ The measure and validity of a triple, and the boxes the bounds use, are
 import numpy as np
 from numba import njit, prange
 
-from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, pair_squares, row_of, suffix_boxes, triple_measure
+from .measure import (BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, pair_squares, row_chunks, row_of,
+                      suffix_boxes, triple_measure)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -151,14 +152,8 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, pr
     """
     n = points.shape[0]
     hist = np.zeros((n, nbins), dtype=np.uint32)
-    pairs = (n + 1) // 2
-    edges = np.linspace(0, pairs, max(1, min(chunks, pairs)) + 1).astype(np.int64)
-    if progress is not None and n:
-        progress(0, n)                  # the pass starts: its rate is timed from here
-    for t0, t1 in zip(edges[:-1], edges[1:]):
+    for t0, t1 in row_chunks(n, chunks, progress):
         _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
-        if progress is not None:
-            progress(min(n, 2 * int(t1)), n)
     return hist
 
 
