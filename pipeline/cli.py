@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .core.errors import InputError, MemoryLimitError, VerificationError, WorkerLostError
+from .core.errors import InputError, MemoryLimitError, VerificationError, WorkerLostError, one_line
 
 EXIT = (
     (0, "a verified design with one grasp common to all parts"),
@@ -115,6 +115,12 @@ def describe(result, out):
     return "\n".join(lines)
 
 
+def _error(message):
+    """The one line on stderr that ends a failed run: characters a terminal would not show
+    as themselves (a part file named with a newline) escaped (:func:`errors.one_line`)."""
+    print(one_line(message), file=sys.stderr)
+
+
 def _log(quiet):
     from .core.progress import StderrLog, TerminalLog
 
@@ -141,21 +147,21 @@ def _run(args):
         cluster = _cluster(args.ray, args.quiet)
         result = run.run(args.parts, out, cfg, log=_log(args.quiet), cluster=cluster)
     except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
+        _error(f"error: {e}")
         return 2
     except WorkerLostError as e:
-        print(f"error: {e}; the stages already complete are kept and a rerun continues from them", file=sys.stderr)
+        _error(f"error: {e}; the stages already complete are kept and a rerun continues from them")
         return 7
     except VerificationError as e:
-        print(f"verification failed: {e}", file=sys.stderr)
+        _error(f"verification failed: {e}")
         return 4
     except MemoryLimitError as e:
-        print(f"error: {e}", file=sys.stderr)
+        _error(f"error: {e}")
         return 6
     except OSError as e:   # disk full, a folder made read-only mid-run: finished stages stay
         where = e.filename or args.out or "the run folder"
-        print(f"error: cannot write {where}: {e.strerror or e}; the stages already complete "
-              "are kept and a rerun continues from them", file=sys.stderr)
+        _error(f"error: cannot write {where}: {e.strerror or e}; the stages already complete "
+               "are kept and a rerun continues from them")
         return 5
     finally:
         if cluster is not None:
@@ -165,8 +171,8 @@ def _run(args):
     if search and not search["met"]:
         best = next(r for r in search["tried"] if r["clamps"] == search["chosen"])
         sag = "no sag" if best["largest_sag_mm"] is None else f"largest sag {best['largest_sag_mm']:.3g} mm"
-        print(f"clamps search: no n from 3 to {search['max_clamps']} meets the targets; the best is n = "
-              f"{best['clamps']} ({sag}): {best['reason']}", file=sys.stderr)
+        _error(f"clamps search: no n from 3 to {search['max_clamps']} meets the targets; the best is n = "
+               f"{best['clamps']} ({sag}): {best['reason']}")
         return 3
     return 0 if result["common"] else 3
 
@@ -182,7 +188,7 @@ def _nightly(args):
         found = batch.families(args.root)
         cluster = _cluster(args.ray, args.quiet)
     except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
+        _error(f"error: {e}")
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -213,7 +219,7 @@ def main(argv=None):
         try:
             return session.main(args.run)
         except InputError as e:
-            print(f"error: {e}", file=sys.stderr)
+            _error(f"error: {e}")
             return 2
     if args.command == "nightly":
         return _nightly(args)

@@ -241,7 +241,8 @@ def _boundary_back(ctx, record):
 def _quality(ctx):
     cfg = ctx.cfg
     ctx.qualities, ctx.window = quality.find_window(ctx.bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
-                                                    log=ctx.log, spread=ctx.spread)
+                                                    log=ctx.log, spread=ctx.spread,
+                                                    sources={p.name: p.path for p in ctx.loaded})
     ctx.before_writing()
     store.write_table(quality.histogram_table(ctx.qualities, cfg, ctx.window.v_max),
                       ctx.out / "quality" / "histogram.parquet")

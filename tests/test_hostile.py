@@ -134,7 +134,7 @@ def test_part_smaller_than_the_clamp_spacing(example_family, tmp_path, capsys):
     small.export(family / "tiny.stl")
     code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
-    assert code == 2 and "tiny" in err and "min_clamp_spacing" in err
+    assert code == 2 and "tiny.stl: no valid 3-clamp grasp" in err and "min_clamp_spacing" in err
 
 
 def test_a_zero_area_sliver_makes_no_inner_boundary(tmp_path):
@@ -170,3 +170,18 @@ def test_a_zero_area_sliver_makes_no_inner_boundary(tmp_path):
     assert (edge_distance < 10.0).all(), xy[edge_distance >= 10.0]
     sliver = faces.index((vid(5, 5), len(verts) - 1, vid(6, 6)))
     assert sliver not in set(boundary.band(part, 10)["face"].tolist())
+
+
+def test_one_line_escapes_what_a_terminal_would_not_print():
+    from pipeline.core.errors import one_line
+
+    assert one_line("a\nb\x1b[2J\u2028\u202ec\x85.stl") == "a\\nb\\x1b[2J\\u2028\\u202ec\\x85.stl"
+    assert one_line("ünï cödé 🇺🇸 中.stl") == "ünï cödé 🇺🇸 中.stl"
+    assert len(one_line("".join(map(chr, range(0x20)))).splitlines()) == 1
+
+
+def test_an_error_naming_a_file_with_a_newline_is_one_line(example_family, tmp_path, capsys):
+    family = _bad(tmp_path, example_family, "bad\nname\x1b[2J.stl", b"")
+    code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "bad\\nname\\x1b[2J.stl: empty file" in err, err

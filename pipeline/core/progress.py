@@ -10,10 +10,13 @@ the bars. ``--quiet`` prints neither.
 import sys
 import time
 
+from .errors import one_line
+
 
 def stamp(message):
-    """A log line: ``[HH:MM:SS] message`` (local time)."""
-    return f"[{time.strftime('%H:%M:%S')}] {message}"
+    """A log line: ``[HH:MM:SS] message`` (local time), one line whatever the part names in
+    it hold (:func:`pipeline.core.errors.one_line`)."""
+    return f"[{time.strftime('%H:%M:%S')}] {one_line(message)}"
 
 
 class StderrLog:

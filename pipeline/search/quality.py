@@ -59,6 +59,7 @@ class PartQuality:
     frame: np.ndarray = field(default=None, repr=False)  # (n, 3) ``points`` in their principal
                                  # axes, rows ``frame_order`` (subsets.principal_frame)
     frame_order: np.ndarray = field(default=None, repr=False)
+    source: str = ""             # the part's file, for the messages ("" where unknown)
 
 
 def _params(cfg):
@@ -196,10 +197,10 @@ def check_memory(qualities, cfg):
     return est, need
 
 
-def prepare(bands):
+def prepare(bands, sources=None):
     """Sort each band along its longest extent, made column 0 (tightens the kernels' bounds),
     and, for a flat part, turn it into its principal frame
-    (:func:`pipeline.search.subsets.principal_frame`)."""
+    (:func:`pipeline.search.subsets.principal_frame`); ``sources``: part name -> its file."""
     qualities = []
     for name, b in bands.items():
         pts = np.column_stack([b["x"], b["y"], b["z"]]).astype(np.float64)
@@ -208,7 +209,8 @@ def prepare(bands):
         # the sorted axis becomes column 0 (both measures are symmetric in the axes),
         # where the kernels stop their loops at contacts too far apart for the window
         cols = [axis] + [c for c in range(3) if c != axis]
-        w = PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order, cols=tuple(cols))
+        w = PartQuality(name, np.ascontiguousarray(pts[order][:, cols]), order, cols=tuple(cols),
+                        source=str((sources or {}).get(name, "")))
         frame, frame_order, thickness = subsets.principal_frame(w.points)
         if thickness <= FLAT:
             w.frame, w.frame_order = frame, frame_order
@@ -226,7 +228,7 @@ def part_maximum(w, idx, cfg):
     w.v_max = float(_max_pass(w, cfg, seed)) if len(w.points) >= n else -1.0
     if w.v_max <= 0:
         raise InputError(
-            f"part {w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
+            f"{w.source or 'part ' + w.name}: no valid {n}-clamp grasp among its {len(w.points)} boundary triangles "
             f"(every {n} of them have two closer than candidates.min_clamp_spacing = {spacing} mm, "
             f"or no three far enough from a line for candidates.min_height_ratio = {height}); "
             "lower those, or candidates.clamps"
@@ -425,7 +427,7 @@ def count_and_fill(w, cfg, v_hi, log, what="counting"):
     return w
 
 
-def find_window(bands, cfg, rng, log=print, spread=None):
+def find_window(bands, cfg, rng, log=print, spread=None, sources=None):
     """Run the passes; return every part's :class:`PartQuality` and the family's :class:`Window`.
 
     A part with no grasp in the family window (a part far smaller or coarser than the
@@ -434,10 +436,10 @@ def find_window(bands, cfg, rng, log=print, spread=None):
     grasps can only serve that part, but the part is not left without any.
 
     ``spread`` (:mod:`pipeline.core.spread`): where each part's passes run (default: here,
-    one part after another).
+    one part after another). ``sources``: part name -> its file, named in the messages.
     """
     spread = spread or Serial(log)
-    qualities = prepare(bands)
+    qualities = prepare(bands, sources)
     check_memory(qualities, cfg)
     qualities = part_maxima(qualities, cfg, rng, spread)
     v_max = max(w.v_max for w in qualities)
