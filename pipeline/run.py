@@ -446,11 +446,16 @@ def _report(ctx):
     # a part's band figure is drawn once per band (the boundary stage removes it with the
     # band it drew); every other figure is the design's, drawn again
     figures.clear(ctx.out, figures.DESIGN_FOLDERS if draw else figures.FOLDERS)
+    drawer = figures.Drawer(log=ctx.log)
     if draw:
-        todo = [p for p in ctx.loaded if not figures.boundary_path(ctx.out, p.name).exists()]
-        ctx.spread.map(figures.boundary_band, [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name))
-                                               for p in todo], "report: band figures")
-    report.write(ctx.out, ctx.loaded, result, ctx.doc, draw=draw)
+        todo = [(p, ctx.bands[p.name], figures.boundary_path(ctx.out, p.name)) for p in ctx.loaded
+                if not figures.boundary_path(ctx.out, p.name).exists()]
+        if ctx.cluster is not None:
+            ctx.spread.map(figures.boundary_band, todo, "report: band figures")
+        else:           # drawn with the report's figures, on every core
+            for args in todo:
+                drawer.add(figures.boundary_band, *args)
+    report.write(ctx.out, ctx.loaded, result, ctx.doc, draw=draw, drawer=drawer)
     ctx.log(f"report: {(ctx.folder or ctx.out) / 'report.html'}")
     return {}
 

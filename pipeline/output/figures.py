@@ -11,14 +11,18 @@
 * :func:`deflection_figure`: the sag of one placement over the part's best-fit plane.
 
 matplotlib draws off screen (the Agg backend, :func:`pyplot`); the colours of the parts and
-of the clamps (:data:`COLOURS`, :data:`CLAMP_COLOURS`) are the 3D view's too.
+of the clamps (:data:`COLOURS`, :data:`CLAMP_COLOURS`) are the 3D view's too. A run's
+figures are drawn on every core by a :class:`Drawer`.
 """
 import io
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from ..core import store
+from ..core import progress, store
 from ..core.geometry import boundary_edges
 from ..design.physics import best_fit_plane
 
@@ -45,6 +49,57 @@ def save(fig, path, dpi=80, bbox_inches=None):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     store.write_bytes(buf.getvalue(), path)
+
+
+POOL_FIGURES = 8    # from this many figures on, a Drawer draws them in worker processes
+
+
+class Drawer:
+    """Draws queued figures, each ``fn(*args)`` with ``fn`` a figure function of this module
+    (it writes its own PNG), on every core.
+
+    matplotlib holds the GIL while it lays a figure out, so threads would draw one at a
+    time: :meth:`wait` draws in worker processes, one per core, started by ``spawn`` (no
+    thread of the run is forked, nor DuckDB's nor numba's state). Starting them costs about
+    a second, so fewer than :data:`POOL_FIGURES` figures are drawn here, one after another.
+    A figure that fails raises here, as it would have drawn here.
+    """
+
+    def __init__(self, workers=None, log=None):
+        self.workers = workers or len(os.sched_getaffinity(0))
+        self.log = log          # the run's log: progress as figures are written
+        self.jobs = []
+
+    def add(self, fn, *args):
+        """Queue ``fn(*args)``; its last argument is the path of the PNG it writes."""
+        self.jobs.append((fn, args))
+
+    def will_write(self, path):
+        """Whether a queued figure writes ``path``."""
+        return any(Path(args[-1]) == Path(path) for _, args in self.jobs)
+
+    def wait(self):
+        """Draw every queued figure; return when all are written."""
+        jobs, self.jobs = self.jobs, []
+        if not jobs:
+            return
+        done = 0
+
+        def report():
+            if self.log is not None:
+                progress.report(self.log, "report: figures", done, len(jobs), "figures")
+        report()
+        if len(jobs) < POOL_FIGURES or self.workers < 2:
+            for fn, args in jobs:
+                fn(*args)
+                done += 1
+                report()
+            return
+        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            for future in as_completed([pool.submit(fn, *args) for fn, args in jobs]):
+                future.result()
+                done += 1
+                report()
 
 
 def _principal_frame(vertices):

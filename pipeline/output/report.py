@@ -156,7 +156,7 @@ def _clamps_search_section(record):
             f"<code>clamps-&lt;n&gt;/</code>; {html.escape(verdict)}.</p>" + _table(rows, list(rows[0])) + "</section>")
 
 
-def write(out, loaded, result, doc, draw=True, reuse=False):
+def write(out, loaded, result, doc, draw=True, reuse=False, drawer=None):
     """Write ``out/report.html`` and (``draw``) the Fig. 7 and Fig. 8 PNGs; return the report path.
 
     Parameters
@@ -174,6 +174,9 @@ def write(out, loaded, result, doc, draw=True, reuse=False):
     reuse : bool
         Keep a figure already in ``out`` rather than draw it again (the clamps search's
         report of a run whose figures are drawn).
+    drawer : pipeline.output.figures.Drawer, optional
+        Draws the figures (with any it was given before: the band figures), all at once on
+        every core before the page is put together; a new one by default.
     """
     import pyarrow.parquet as pq
 
@@ -193,14 +196,18 @@ def write(out, loaded, result, doc, draw=True, reuse=False):
         t = pq.read_table(out / "deflection.parquet")
         deflection = {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
     sections = []
+    drawer = drawer or figures.Drawer()
+    shown = []      # (path, alt) of each figure on the page, in the order of its token
 
     def figure(path, alt, draw_it, *args):
-        """The figure at ``path`` (drawn now by ``draw_it(*args, path)``) as an image, or ''."""
+        """A token for the figure at ``path`` (queued to be drawn by ``draw_it(*args, path)``),
+        which becomes the image once every figure is drawn, or ''."""
         if not draw:
             return ""
         if draw_it is not None and not (reuse and Path(path).exists()):
-            draw_it(*args, path)
-        return _img(path, alt)
+            drawer.add(draw_it, *args, path)
+        shown.append((path, alt))
+        return f"\0{len(shown) - 1}\0"
 
     title = ("common grasp for all parts" if result["common"] else
              f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
@@ -264,7 +271,7 @@ def write(out, loaded, result, doc, draw=True, reuse=False):
     fig6, fig7 = [], []
     for p in loaded:
         b = figures.boundary_path(out, p.name)
-        if draw and b.exists():
+        if draw and (b.exists() or drawer.will_write(b)):
             fig6.append(f"<h4>{html.escape(p.name)}</h4>" + figure(b, f"boundary band of {p.name}", None))
         if draw and p.name in windows:
             mine = hist["part"] == p.name
@@ -280,6 +287,8 @@ def write(out, loaded, result, doc, draw=True, reuse=False):
     sections.append(_descent_section(result.get("descent") or {}))
     page = ("<!doctype html><html><head><meta charset=\"utf-8\">" + CSP + "<title>smcog report</title>" + STYLE
             + "</head><body>" + "".join(sections) + CHECK + "</body></html>")
+    drawer.wait()
+    page = re.sub("\0(\\d+)\0", lambda m: _img(*shown[int(m.group(1))]), page)
     store.write_text(page, out / "report.html")
     store.write_text(json.dumps(rows, indent=1), out / "figures" / "clamps.json")
     return out / "report.html"
