@@ -1,4 +1,5 @@
 """The run report opens offline in a real headless browser, with every figure and part."""
+import json
 import re
 import subprocess
 
@@ -111,3 +112,41 @@ def test_a_new_band_redraws_its_figure(example_family, plates_run, tmp_path):
     for name in examples.SHAPES:
         png = f"figures/boundary/{name}.png"
         assert (tmp_path / "r" / png).read_bytes() != (plates_run / png).read_bytes(), name
+
+
+def test_the_page_says_which_gripper_serves_which_part(plates_run):
+    page = (plates_run / "report.html").read_text()
+    doc = json.loads((plates_run / "design.json").read_text())
+    table = page.split("<h2>Which gripper serves which part</h2>")[1].split("</section>")[0]
+    for name in doc["grasps"][0]["placements"]:
+        assert f"<td>{name}</td><td>grasp 0</td>" in table
+
+
+def test_the_served_table_of_40_parts_is_in_natural_order_and_names_the_uncovered():
+    from pipeline.output.report import served_rows
+
+    names = [f"plate_{i}" for i in range(1, 41)]
+    pl = {"epsilon": 0.5, "sag_mm": 3.0, "safety_factor": 4.0, "position_error_mm": [1.0, 2.0, 0.5]}
+    doc = {"grasps": [{"placements": {n: pl for n in names[:25]}, "quality": {n: 0.9 for n in names[:25]}},
+                      {"placements": {n: pl for n in names[25:39]}, "quality": {n: 0.8 for n in names[25:39]}}]}
+    rows = served_rows(doc, reversed(names))
+    assert [r["part"] for r in rows] == names
+    assert [r["gripper"] for r in rows] == ["grasp 0"] * 25 + ["grasp 1"] * 14 + ["none (uncovered)"]
+    assert rows[30]["q"] == 0.8 and rows[0]["largest position error (mm)"] == 2.0
+
+
+def test_40_parts_of_a_grasp_get_40_colours():
+    from pipeline.output.figures import COLOURS, part_colour
+
+    colours = [part_colour(i) for i in range(40)]
+    assert colours[:len(COLOURS)] == COLOURS and len(set(colours)) == 40
+    assert all(len(c) == 7 and c.startswith("#") for c in colours)
+
+
+def test_past_five_warnings_the_rest_fold_into_one_line():
+    from pipeline.output.report import _warnings
+
+    page = _warnings([f"part plate_{i}: the linear sag passes the sheet's thickness" for i in range(40)])
+    shown, folded = page.split("<details")
+    assert shown.count("warning: ") == 5 and "35 more warnings</summary>" in folded and folded.count("warning: ") == 35
+    assert "<details" not in _warnings(["a", "b"])

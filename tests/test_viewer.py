@@ -30,6 +30,7 @@ def test_viewer_draws_the_parts_in_headless_chromium(plates_run, tmp_path):
     assert int(attrs.get("viewer-frames", "0")) > 0, attrs
     assert attrs["errors"] == "0" and "viewer-error" not in attrs
     assert not re.search(r"CONSOLE.*(Error|Uncaught|Refused)", proc.stderr)
+    assert proc.stdout.count('class="toggle-all"') == proc.stdout.count('class="toggle-none"') == 1
 
 
 def test_the_view_coloured_by_sag_draws_in_headless_chromium(plates_run, tmp_path):
@@ -104,3 +105,17 @@ def test_the_doors4_page_stays_under_10_mb(shared, tmp_path):
     run.run(shared / "parts" / "doors4", tmp_path / "r", cfg, log=lambda m: None)
     size = (tmp_path / "r" / "report.html").stat().st_size
     assert size < 10 * 2 ** 20, size
+
+
+def test_the_view_lists_a_grasps_parts_in_natural_order_each_in_its_own_colour():
+    from types import SimpleNamespace
+
+    names = [f"plate_{i}" for i in (10, 2, 1, 33, 11)]
+    tri = SimpleNamespace(vertices=np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0]]), faces=np.array([[0, 1, 2]]))
+    pl = {"transform": np.eye(4).tolist(), "approach": [[0, 0, 1]] * 3}
+    doc = {"grasps": [{"parts": names, "placements": {n: pl for n in names}, "contacts": [[0, 0, 0]] * 3,
+                       "axes": [[0, 0, 1]] * 3}]}
+    data, _ = viewer.scene_data(doc, {n: tri for n in names}, {})
+    parts = data["grasps"][0]["parts"]
+    assert [p["name"] for p in parts] == ["plate_1", "plate_2", "plate_10", "plate_11", "plate_33"]
+    assert len({p["colour"] for p in parts}) == 5

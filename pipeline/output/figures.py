@@ -11,12 +11,13 @@
 * :func:`deflection_figure`: the sag of one placement over the part's best-fit plane.
 
 matplotlib draws off screen (the Agg backend, :func:`pyplot`); the colours of the parts and
-of the clamps (:data:`COLOURS`, :data:`CLAMP_COLOURS`) are the 3D view's too. A run's
+of the clamps (:func:`part_colour`, :data:`CLAMP_COLOURS`) are the 3D view's too. A run's
 figures are drawn on every core by a :class:`Drawer`.
 """
 import io
 import multiprocessing
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -28,6 +29,29 @@ from ..design.physics import best_fit_plane
 
 COLOURS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#b07aa1", "#76b7b2", "#edc948", "#9c755f"]   # parts
 CLAMP_COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]                     # clamp k
+
+
+def natural_key(name):
+    """Sort key of a part name in natural order: its digit runs compare as numbers
+    (plate_2 before plate_10)."""
+    return [(0, int(t), t) if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name)]
+
+
+def placed_in_order(grasp):
+    """The ``(name, placement)`` pairs of a design grasp in natural order of the names: the
+    order (and the colours, :func:`part_colour`) of the parts in every view of it."""
+    return sorted(grasp["placements"].items(), key=lambda item: natural_key(item[0]))
+
+
+def part_colour(i):
+    """The colour of the ``i``-th part of a grasp (hex): :data:`COLOURS`, then hues a golden
+    angle apart, so a grasp of 40 parts has 40 colours, none repeated."""
+    import colorsys
+
+    if i < len(COLOURS):
+        return COLOURS[i]
+    r, g, b = colorsys.hls_to_rgb((i - len(COLOURS)) * 0.6180339887498949 % 1.0, 0.42, 0.7)
+    return "#" + "".join(f"{round(c * 255):02x}" for c in (r, g, b))
 
 
 def pyplot():
@@ -248,13 +272,12 @@ def overlay_figure(doc, loaded, gi, path):
 
     g = doc["grasps"][gi]
     fig, ax = plt.subplots(figsize=(7, 5.5))
-    for pi, (name, pl) in enumerate(g["placements"].items()):
+    for pi, (name, pl) in enumerate(placed_in_order(g)):
         part = loaded[name]
         t = np.array(pl["transform"])
         v = part.vertices @ t[:3, :3].T + t[:3, 3]
         e = boundary_edges(part.faces)
-        ax.add_collection(LineCollection(v[e][:, :, :2], colors=COLOURS[pi % len(COLOURS)], linewidths=0.8,
-                                         label=name))
+        ax.add_collection(LineCollection(v[e][:, :, :2], colors=part_colour(pi), linewidths=0.8, label=name))
     c = np.array(g["contacts"])
     for k in range(len(c)):
         ax.scatter(c[k, 0], c[k, 1], s=80, marker="o", color=CLAMP_COLOURS[k % len(CLAMP_COLOURS)], zorder=3,
@@ -264,7 +287,7 @@ def overlay_figure(doc, loaded, gi, path):
     ax.set_xlabel("gripper x (mm)")
     ax.set_ylabel("gripper y (mm)")
     ax.set_title(f"grasp {gi}: every part it serves, seen along the gripper's z axis", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), ncol=1 + len(g["placements"]) // 25)
     # the legend right of the axes holds the part names, of any length: the saved image
     # grows to hold it (tight_layout leaves a legend outside the axes cut off)
     save(fig, path, bbox_inches="tight")

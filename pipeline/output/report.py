@@ -21,6 +21,7 @@ from ..core import store
 from ..design import gripper, physics
 from ..join import descent
 from . import figures, viewer
+from .figures import natural_key
 
 
 def clamp_table(doc):
@@ -43,6 +44,27 @@ def clamp_table(doc):
     return rows
 
 
+def served_rows(doc, names):
+    """One row per part (natural order): the gripper (grasp) that serves it and how well,
+    or none for a part the design leaves uncovered; the table a reader of a 40-part
+    family's cover looks a part up in."""
+    rows = []
+    for name in sorted(names, key=natural_key):
+        serving = [(gi, g) for gi, g in enumerate(doc["grasps"]) if name in g["placements"]]
+        if not serving:
+            rows.append({"part": name, "gripper": "none (uncovered)", "q": "", "epsilon": "", "sag (mm)": "",
+                         "safety factor": "", "largest position error (mm)": ""})
+        for gi, g in serving:
+            pl = g["placements"][name]
+            sag = pl.get("sag_mm")
+            rows.append({"part": name, "gripper": f"grasp {gi}", "q": g["quality"][name],
+                         "epsilon": pl.get("epsilon", ""),
+                         "sag (mm)": pl.get("sag_reason", "") if sag is None else sag,
+                         "safety factor": pl.get("safety_factor", ""),
+                         "largest position error (mm)": max(pl.get("position_error_mm") or [float("nan")])})
+    return rows
+
+
 def physics_rows(g):
     """Per placement of a grasp: its physics (:mod:`pipeline.design.physics`)."""
     return [{"part": name, "mass (kg)": pl["mass_kg"], "thickness (mm)": pl["thickness_mm"],
@@ -52,7 +74,21 @@ def physics_rows(g):
              "sag (mm)": pl["sag_mm"] if pl["sag_mm"] is not None else pl.get("sag_reason"),
              "largest position error (mm)": max(pl["position_error_mm"]),
              "sag model": pl["sag_model"]}
-            for name, pl in g["placements"].items()]
+            for name, pl in figures.placed_in_order(g)]
+
+
+SHOWN_WARNINGS = 5    # the page's first warnings; the rest fold into one line (a 40-part family's)
+
+
+def _warnings(warnings):
+    """The run's warnings at the top of the page: the first :data:`SHOWN_WARNINGS`, then the
+    rest folded (``<details>``), so that 40 parts' warnings do not push the design off the
+    first screen."""
+    items = [f'<p class="warn">warning: {html.escape(w)}</p>' for w in warnings]
+    if len(items) <= SHOWN_WARNINGS:
+        return "".join(items)
+    return ("".join(items[:SHOWN_WARNINGS]) + f'<details class="warn"><summary>{len(items) - SHOWN_WARNINGS} '
+            f'more warnings</summary>{"".join(items[SHOWN_WARNINGS:])}</details>')
 
 
 def _img(path, alt):
@@ -66,12 +102,6 @@ def _fmt(v):
     if isinstance(v, (list, tuple)):
         return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
     return html.escape(str(v))
-
-
-def natural_key(name):
-    """Sort key of a part name in natural order: its digit runs compare as numbers
-    (plate_2 before plate_10)."""
-    return [(0, int(t), t) if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name)]
 
 
 def _table(rows, columns):
@@ -211,7 +241,7 @@ def write(out, loaded, result, doc, draw=True, reuse=False, drawer=None):
 
     title = ("common grasp for all parts" if result["common"] else
              f"minimum cover: {result['grasps']} grasps" if result["grasps"] else "no design")
-    warn = "".join(f'<p class="warn">warning: {html.escape(w)}</p>' for w in result.get("warnings", []))
+    warn = _warnings(result.get("warnings", []))
     sections.append(f"<h1>smcog run: {html.escape(title)}</h1>{warn}"
                     f"<p>{len(loaded)} parts; window Q_min = {result['window']['q_min']:.4g}, "
                     f"Q_max = {result['window']['q_max']:.4g}; {result['verified_placements']} placements "
@@ -220,6 +250,10 @@ def write(out, loaded, result, doc, draw=True, reuse=False, drawer=None):
                                        "only.</p>"))
     if result.get("clamps_search"):
         sections.append(_clamps_search_section(result["clamps_search"]))
+    served = served_rows(doc, by_name)
+    sections.append(f"<section><h2>Which gripper serves which part</h2><p>{len(doc['grasps'])} "
+                    f"gripper{'s' if len(doc['grasps']) != 1 else ''} for {len(by_name)} parts.</p>"
+                    + _table(served, list(served[0])) + "</section>")
     if doc["grasps"]:
         bands = {}
         for p in loaded:
@@ -245,14 +279,14 @@ def write(out, loaded, result, doc, draw=True, reuse=False, drawer=None):
                          "approach spread (deg)": next(r["approach_spread_deg"] for r in mine if r["clamp"] == k),
                          "rotary DoF needed": next(r["rotary_dof"] for r in mine if r["clamp"] == k)}
                         for k in range(len(g["contacts"]))]
-            html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in g['parts'])}</h3>"
+            html_g.append(f"<h3>Grasp {gi}: serves {', '.join(html.escape(p) for p in sorted(g['parts'], key=natural_key))}</h3>"
                           + _table(contacts, list(contacts[0])) + _table(mine, [
                               "part", "window_source", "level", "clamp", "distance_error", "axis_angle_deg", "approach",
                               "approach_spread_deg", "rotary_dof", "clamp_load_n", "position_error_mm"]))
             if "epsilon" in next(iter(g["placements"].values())):
                 phys = physics_rows(g)
                 html_g.append("<h4>Physics per part</h4>" + _table(phys, list(phys[0])))
-            for name, pl in g["placements"].items():
+            for name, pl in figures.placed_in_order(g):
                 html_g.append(f"<h4>grasp {gi} on {html.escape(name)}</h4>" + figure(
                     out / "figures" / "grasps" / f"{gi}-{store.part_name(name)}.png", f"grasp {gi} on {name}",
                     figures.grasp_figure, by_name[name], pl, gi))

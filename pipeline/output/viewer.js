@@ -22,6 +22,16 @@
     var camera = new THREE.PerspectiveCamera(40, w / h, size / 100, size * 20);
     var target = new THREE.Vector3(0, 0, 0), dist = size * 1.6, theta = 0.6, phi = 0.9;
     var toggles = document.getElementById("viewer-toggles-" + gi);
+    var boxes = [];
+    // "all" and "none": every part's checkbox at once (a grasp may serve 40 parts)
+    ["all", "none"].forEach(function (which) {
+      var b = document.createElement("button");
+      b.type = "button"; b.className = "toggle-" + which; b.textContent = which;
+      b.onclick = function () {
+        boxes.forEach(function (cb) { cb.checked = which === "all"; cb.onchange(); });
+      };
+      toggles.appendChild(b);
+    });
     // the sag colours: a dark-blue, teal, yellow ramp over 0 .. the grasp's largest vertex sag
     var RAMP = [[0.267, 0.005, 0.329], [0.128, 0.567, 0.551], [0.993, 0.906, 0.144]];
     function ramp(t) {
@@ -74,6 +84,7 @@
       var cb = document.createElement("input");
       cb.type = "checkbox"; cb.checked = true;
       cb.onchange = function () { mesh.visible = group.visible = cb.checked; draw(); };
+      boxes.push(cb);
       label.appendChild(cb);
       label.appendChild(document.createTextNode(" " + p.name + " "));
       label.style.color = p.colour;

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.geometry import collapsed
-from .figures import CLAMP_COLOURS, COLOURS
+from .figures import CLAMP_COLOURS, natural_key, part_colour, placed_in_order
 
 VENDOR = Path(__file__).resolve().parent / "vendor"
 SCRIPT = Path(__file__).resolve().parent / "viewer.js"
@@ -80,7 +80,7 @@ def scene_data(doc, loaded, bands, deflection=None):
     grasps, decimated = [], {}
     for gi, g in enumerate(doc["grasps"]):
         parts = []
-        for pi, (name, pl) in enumerate(g["placements"].items()):
+        for pi, (name, pl) in enumerate(placed_in_order(g)):
             part = loaded[name]
             t = np.array(pl["transform"])
             band = np.zeros(len(part.faces), dtype=bool)
@@ -91,7 +91,7 @@ def scene_data(doc, loaded, bands, deflection=None):
                 decimated[name] = (len(part.faces), len(f))
                 band = np.zeros(len(f), dtype=bool)         # the band is not kept through clustering
             placed = v @ t[:3, :3].T + t[:3, 3]
-            parts.append({"name": name, "colour": COLOURS[pi % len(COLOURS)],
+            parts.append({"name": name, "colour": part_colour(pi),
                           "vertices": _b64(placed, np.float32), "faces": _b64(f, np.uint32),
                           "band": _b64(band, np.uint8),
                           "approach": pl["approach"]})
@@ -113,7 +113,7 @@ def section(doc, loaded, bands, deflection=None):
     data, decimated = scene_data(doc, loaded, bands, deflection)
     three = THREE.read_text()
     licence = (VENDOR / "three-LICENSE").read_text().replace("*/", "* /")
-    boxes = "".join(f'<h3>Grasp {gi}: {", ".join(html.escape(p) for p in g["parts"])}</h3>'
+    boxes = "".join(f'<h3>Grasp {gi}: {", ".join(html.escape(p) for p in sorted(g["parts"], key=natural_key))}</h3>'
                     f'<div id="viewer-toggles-{gi}" class="toggles"></div>'
                     f'<div id="viewer-{gi}" class="viewer"></div>' for gi, g in enumerate(doc["grasps"]))
     note = ("".join(f" {html.escape(n)}: {a:,} triangles shown as {b:,} (vertex clustering), without its band."
@@ -122,7 +122,8 @@ def section(doc, loaded, bands, deflection=None):
     return ("<section><h2>The design in 3D (gripper frame, mm)</h2><p>Every part a grasp serves, placed in "
             "the gripper frame (its boundary band darker); each clamp a sphere at its contact and an arrow along "
             "its axis; per part an arrow in its colour for the approach direction. Drag to rotate, wheel to "
-            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part, and &ldquo;colour by "
+            f"zoom, right-drag or shift-drag to pan; the checkboxes show or hide a part (&ldquo;all&rdquo; and "
+            f"&ldquo;none&rdquo; every part), and &ldquo;colour by "
             f"sag&rdquo; colours each part by its sag (dark: none, yellow: the grasp's largest).{note}</p>" + boxes
             + f'<script type="application/json" id="viewer-data">{payload}</script>'
             + f"<script>/* three.js 0.147.0 (npm package three), MIT licence:\n{licence}\n*/\n{three}</script>"
