@@ -3,6 +3,8 @@ import json
 import re
 import subprocess
 
+import pytest
+
 from pipeline.mesh import examples
 from pipeline.output import report
 
@@ -150,3 +152,35 @@ def test_past_five_warnings_the_rest_fold_into_one_line():
     shown, folded = page.split("<details")
     assert shown.count("warning: ") == 5 and "35 more warnings</summary>" in folded and folded.count("warning: ") == 35
     assert "<details" not in _warnings(["a", "b"])
+
+
+def test_the_drawer_draws_on_every_core_without_rerunning_the_callers_script(tmp_path):
+    """A script with no ``if __name__ == "__main__"`` guard queues 8 jobs: they run in
+    children that do not import the script (its top level ran once), and all are done."""
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    marker, made = tmp_path / "ran.txt", tmp_path / "made"
+    script = tmp_path / "user_script.py"
+    script.write_text(f"import os, sys\nsys.path.insert(0, {str(root)!r})\n"
+                      f"open({str(marker)!r}, 'a').write('x')\n"
+                      "from pipeline.output import figures\n"
+                      "d = figures.Drawer(workers=2)\n"
+                      f"for i in range(8): d.add(os.mkdir, os.path.join({str(made)!r} + str(i)))\n"
+                      "d.wait()\n")
+    subprocess.run([sys.executable, str(script)], check=True, timeout=120)
+    assert marker.read_text() == "x"
+    assert all(Path(f"{made}{i}").is_dir() for i in range(8))
+
+
+def test_a_figure_that_fails_in_a_child_raises_here(tmp_path):
+    import os
+
+    from pipeline.output import figures
+
+    d = figures.Drawer(workers=2)
+    for i in range(8):
+        d.add(os.mkdir, str(tmp_path / "missing" / str(i)))
+    with pytest.raises(RuntimeError, match="a figure failed in its child process.*FileNotFoundError"):
+        d.wait()

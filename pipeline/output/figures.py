@@ -15,10 +15,13 @@ of the clamps (:func:`part_colour`, :data:`CLAMP_COLOURS`) are the 3D view's too
 figures are drawn on every core by a :class:`Drawer`.
 """
 import io
-import multiprocessing
 import os
+import pickle
 import re
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import subprocess
+import sys
+import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -83,10 +86,13 @@ class Drawer:
     (it writes its own PNG), on every core.
 
     matplotlib holds the GIL while it lays a figure out, so threads would draw one at a
-    time: :meth:`wait` draws in worker processes, one per core, started by ``spawn`` (no
-    thread of the run is forked, nor DuckDB's nor numba's state). Starting them costs about
-    a second, so fewer than :data:`POOL_FIGURES` figures are drawn here, one after another.
-    A figure that fails raises here, as it would have drawn here.
+    time: :meth:`wait` draws in child processes, one per core, each
+    ``python -m pipeline.output.figures <jobs>`` (as the CAD mesher runs), with every
+    ``workers``-th figure. A child is a fresh interpreter: no thread of the run is forked
+    (nor DuckDB's nor numba's state), and unlike multiprocessing's ``spawn`` it does not
+    import the caller's main script, whatever that script does at its top level. Starting
+    them costs about a second, so fewer than :data:`POOL_FIGURES` figures are drawn here,
+    one after another. A figure that fails raises here, with the child's last error line.
     """
 
     def __init__(self, workers=None, log=None):
@@ -107,23 +113,41 @@ class Drawer:
         jobs, self.jobs = self.jobs, []
         if not jobs:
             return
-        done = 0
+        done = [0]
+        lock = threading.Lock()
 
-        def report():
-            if self.log is not None:
-                progress.report(self.log, "report: figures", done, len(jobs), "figures")
-        report()
+        def drawn():
+            with lock:
+                done[0] += 1
+                if self.log is not None:
+                    progress.report(self.log, "report: figures", done[0], len(jobs), "figures")
+        if self.log is not None:
+            progress.report(self.log, "report: figures", 0, len(jobs), "figures")
         if len(jobs) < POOL_FIGURES or self.workers < 2:
             for fn, args in jobs:
                 fn(*args)
-                done += 1
-                report()
+                drawn()
             return
-        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            for future in as_completed([pool.submit(fn, *args) for fn, args in jobs]):
-                future.result()
-                done += 1
-                report()
+        workers = min(self.workers, len(jobs))
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+        with tempfile.TemporaryDirectory(prefix="smcog-figures-") as tmp:
+            children = []
+            for w in range(workers):
+                todo, errors = Path(tmp) / f"jobs-{w}.pickle", Path(tmp) / f"errors-{w}.txt"
+                todo.write_bytes(pickle.dumps(jobs[w::workers]))
+                with open(errors, "w") as err:
+                    children.append((subprocess.Popen([sys.executable, "-m", __name__, str(todo)], env=env, text=True,
+                                                      stdout=subprocess.PIPE, stderr=err), errors))
+            readers = [threading.Thread(target=lambda out: [drawn() for _ in out], args=(child.stdout,))
+                       for child, _ in children]
+            for r in readers:
+                r.start()
+            for (child, errors), r in zip(children, readers):
+                r.join()
+                if child.wait() != 0:
+                    lines = [ln for ln in errors.read_text().splitlines() if ln.strip()]
+                    raise RuntimeError(f"a figure failed in its child process (exit {child.returncode}): "
+                                       + (lines[-1] if lines else "no message"))
 
 
 def _principal_frame(vertices):
@@ -291,3 +315,9 @@ def overlay_figure(doc, loaded, gi, path):
     # the legend right of the axes holds the part names, of any length: the saved image
     # grows to hold it (tight_layout leaves a legend outside the axes cut off)
     save(fig, path, bbox_inches="tight")
+
+
+if __name__ == "__main__":      # a Drawer's child: draw the pickled jobs, a line per figure
+    for _fn, _args in pickle.loads(Path(sys.argv[1]).read_bytes()):
+        _fn(*_args)
+        print("drawn", flush=True)
