@@ -188,6 +188,14 @@ def _load_parts(ctx):
         if bad["sliver_triangles"]:
             ctx.warn(f"part {p.name}: {bad['sliver_triangles']} zero-area sliver triangles in {p.path} are kept "
                      "for the adjacency (no fake boundary) and never hold a clamp")
+    for p in ctx.loaded:
+        coarse = parts.float32_step_mm(p)
+        if coarse is not None:
+            step, largest, size = coarse
+            ctx.warn(f"part {p.name}: {p.path} holds its coordinates in single precision (float32) and they "
+                     f"reach {largest:.3g} mm, where the step between two values is {step:.3g} mm "
+                     f"({step / size:.2%} of the part's size): the mesh is distorted; move the part near the "
+                     "origin, or export it as OFF or PLY in double precision")
     for name, size, ratio in parts.scale_outliers(ctx.loaded):
         ctx.warn(f"part {name}: its size ({size:.4g} mm across) is {ratio:.3g} x the family median; "
                  "check its units (mesh.units for mesh files, the file's own units for CAD)")

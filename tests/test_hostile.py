@@ -185,3 +185,31 @@ def test_an_error_naming_a_file_with_a_newline_is_one_line(example_family, tmp_p
     code = cli.main(["run", str(family), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "bad\\nname\\x1b[2J.stl: empty file" in err, err
+
+
+def test_an_stl_far_from_the_origin_is_flagged_for_its_float32_step(example_family, tmp_path):
+    """An STL moved 1e9 mm away holds its corners on a 64 mm float32 grid: a warning names
+    the file and the step (the part in OFF at the same place, doubles, is fine)."""
+    import trimesh
+
+    from pipeline import run
+    from pipeline.core import config
+    from pipeline.core.errors import InputError
+
+    src = trimesh.load(example_family / "plate_hole.stl", process=False)
+    assert parts.float32_step_mm(parts.load(example_family / "plate_hole.stl")) is None    # at the origin
+    family = tmp_path / "family"
+    shutil.copytree(example_family, family)
+    trimesh.Trimesh(src.vertices + 1e9, src.faces, process=False).export(family / "plate_hole.stl")
+    (family / "plate_frame.stl").unlink()
+    (family / "plate_frame.off").write_bytes(off(trimesh.load(example_family / "plate_frame.stl").vertices + 1e9,
+                                                  trimesh.load(example_family / "plate_frame.stl").faces))
+    step, largest, size = parts.float32_step_mm(parts.load(family / "plate_hole.stl"))
+    assert step == 64.0 and largest > 1e9 and parts.float32_step_mm(parts.load(family / "plate_frame.off")) is None
+    lines = []
+    try:
+        run.run(family, tmp_path / "r", config.load(None, ["quality.beta=20000"]), log=lines.append)
+    except InputError:
+        pass                                 # what the distorted part leaves may hold no grasp
+    flagged = [m for m in lines if "single precision" in m]
+    assert len(flagged) == 1 and "plate_hole.stl" in flagged[0] and "step between two values is 64 mm" in flagged[0]

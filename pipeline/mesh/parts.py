@@ -211,6 +211,30 @@ def load(path, cfg=None, cache=None):
                 mesher, {**topology, **repaired})
 
 
+SINGLE_PRECISION = (".stl",)     # mesh formats that store coordinates as float32
+FLOAT32_STEP = 1e-4              # ... a step past this fraction of the part's size is a warning
+
+
+def float32_step_mm(part):
+    """The step (mm) between neighbouring coordinates a single-precision file (STL) can hold
+    at the part's largest coordinate, when it is more than :data:`FLOAT32_STEP` of the part's
+    size (a part 1e9 mm from the origin: 64 mm, the mesh distorted); else None.
+
+    Returns
+    -------
+    (step_mm, largest_mm, size_mm) or None
+    """
+    from ..core.config import UNITS
+
+    if part.path.suffix.lower() not in SINGLE_PRECISION or len(part.vertices) == 0:
+        return None
+    scale = UNITS.get(part.units, 1.0)
+    largest = float(np.abs(part.vertices).max())
+    step = float(np.spacing(np.float32(largest / scale))) * scale
+    size = float(np.ptp(part.vertices, axis=0).max())
+    return (step, largest, size) if step > FLOAT32_STEP * size else None
+
+
 def scale_outliers(parts, factor=300.0):
     """Parts whose size is off from the family's by about 1000x (a units mistake).
 
