@@ -142,9 +142,11 @@ class Drawer:
                        for child, _ in children]
             for r in readers:
                 r.start()
-            for (child, errors), r in zip(children, readers):
+            for (child, _), r in zip(children, readers):     # every child ends before any error is raised
                 r.join()
-                if child.wait() != 0:
+                child.wait()
+            for child, errors in children:
+                if child.returncode != 0:
                     lines = [ln for ln in errors.read_text().splitlines() if ln.strip()]
                     raise RuntimeError(f"a figure failed in its child process (exit {child.returncode}): "
                                        + (lines[-1] if lines else "no message"))
