@@ -20,7 +20,9 @@ from pipeline.mesh import examples
 from pipeline.search import cells, triples
 
 ROOT = run.Path(__file__).resolve().parent.parent
-BASE = ["quality.beta=20000", "report.figures=false"]   # the figures are test_report's
+# the figures are test_report's, the shell's sag test_shell's and test_physics' (nothing
+# here reads a sag: the plate keeps the design stage short)
+BASE = ["quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
 
 
 def _run(folder, out, overrides=()):
@@ -160,7 +162,7 @@ def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
     # every grasp spans two or three faces, which no flat plate matches
     proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(tmp_path / "r"),
                            "--set", "descent.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20",
-                            "--set", "report.figures=false"],
+                            "--set", "report.figures=false", "--set", "physics.sag_model=plate"],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "none common down to the floor" in proc.stdout
@@ -207,7 +209,7 @@ def _brute_best(points, normals, keys, u, v_hi, per_slot, spacing, height):
     slots = {}
     for a, c, x in zip(at[inside].tolist(), code[inside].tolist(), v[inside].tolist()):
         slots.setdefault((a, c), []).append(x)
-    return {s: sorted(x, reverse=True)[:per_slot] for s, x in slots.items()}
+    return {s: sorted(x, reverse=True)[:per_slot] for s, x in slots.items()}, int(inside.sum())
 
 
 def test_compatible_best_equals_brute_force():
@@ -225,18 +227,49 @@ def test_compatible_best_equals_brute_force():
     lo, hi = cells.side_range(keys, u)
     for per_slot in (1, 3):
         values, kept, found = cells.compatible_best(points, normals, 5.0, 0.05, 1, 1e9, lo, hi, u,
-                                                    *cells.cell_table(keys), cells.POLAR_CODE, per_slot, 4)
+                                                    *cells.cell_table(keys), cells.POLAR_CODE, per_slot, 4,
+                                                    *cells.pair_ranges(keys, u))
         got = {}
         v = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
         for slot in range(v.shape[0]):
             best = sorted(v[slot][np.isfinite(v[slot])], reverse=True)[:per_slot]
             if best:
                 got[(slot // cells.POLAR_CODES, slot % cells.POLAR_CODES)] = best
-        want = _brute_best(points, normals, keys, u, 1e9, per_slot, 5.0, 0.05)
+        want, in_cells = _brute_best(points, normals, keys, u, 1e9, per_slot, 5.0, 0.05)
         assert got.keys() == want.keys()
         for s in want:
             assert np.allclose(got[s], want[s], rtol=1e-12)
-        assert found.sum() >= sum(len(x) for x in want.values())
+        # every triple in a cell was seen: the pairs' side ranges pruned none of them
+        assert found.sum() == in_cells
+
+
+def test_the_side_ranges_hold_every_cell_with_its_sides():
+    """pair_ranges: for a side of a cell, the cell's other two sides lie in the range of
+    that side's bin; for two sides, the third lies in the range of their two bins (so the
+    compatible pass prunes no triple of a cell)."""
+    rng = np.random.default_rng(11)
+    u = math.log(1.05 / 0.95) / 4
+    keys = cells.reached(np.sort(rng.uniform(20, 600, size=(200, 3)), axis=1), 0.05, u)
+    first, lo1, hi1, lo2, hi2 = cells.pair_ranges(keys, u)
+    assert lo2.shape == (len(lo1), len(lo1))
+    bins = cells.cell_bins(keys)
+    for _ in range(3000):
+        b = bins[rng.integers(len(bins))]
+        s2 = np.exp(2 * (b + rng.uniform(0.001, 0.999, 3)) * u)      # squared sides inside the cell's bins
+        t = [int(cells.side_bin2(x, u)) - first for x in s2]
+        assert [x + first for x in t] == b.tolist()
+        for a in range(3):
+            assert all(lo1[t[a]] <= s2[o] <= hi1[t[a]] for o in range(3) if o != a)
+            for o in range(3):
+                if o != a:
+                    third = 3 - a - o
+                    assert lo2[t[a], t[o]] <= s2[third] <= hi2[t[a], t[o]]
+    # two bins no cell holds together have an empty range
+    empty = [(x, y) for x in range(len(lo1)) for y in range(len(lo1)) if lo2[x, y] > hi2[x, y]]
+    assert empty
+    for x, y in empty[:: max(1, len(empty) // 300)]:
+        both = [(bins[:, p] == x + first) & (bins[:, q] == y + first) for p in range(3) for q in range(3) if p != q]
+        assert not np.logical_or.reduce(both).any(), (x, y)
 
 
 def test_a_match_lies_in_the_cells_of_its_reference():

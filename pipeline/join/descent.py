@@ -162,7 +162,8 @@ class Descent:
             lo += len(part_keys)
             values, triples, n = cells.compatible_best(
                 w.points, self.normals[name], self.spacing, self.height, self.measure, self.window.v_hi,
-                *cells.side_range(part_keys, self.u), self.u, table, origin, cells.POLAR_CODE, m, CHUNKS)
+                *cells.side_range(part_keys, self.u), self.u, table, origin, cells.POLAR_CODE, m, CHUNKS,
+                *cells.pair_ranges(part_keys, self.u))
             found += int(n.sum())
             # the best m of each slot over the chunks (ties: the earlier chunk, then rank)
             values = values.transpose(1, 0, 2).reshape(values.shape[1], -1)
