@@ -112,10 +112,20 @@ def many_outline(rng):
     return inside
 
 
-def write_many_family(folder, count, pitch=7.0, seed=0):
-    """``count`` flat plates sharing the example's three corner squares, each with its own
+# the family with no common grasp: four sizes of plate (same area within 12 %, aspect 1.33
+# to 3.4), plate i of size i % 4; the plates of one size share their three corner squares
+NO_COMMON_SIZES = ((400.0, 300.0), (480.0, 250.0), (560.0, 215.0), (640.0, 190.0))
+
+
+def write_many_family(folder, count, pitch=7.0, seed=0, common=True):
+    """``count`` flat plates sharing the example's corner squares, each with its own
     outline (:func:`many_outline`) and moved rigidly (a random rotation and translation),
-    as STL files ``plate_<i>.stl``; the families of issue 25's size bench. Returns the paths."""
+    as STL files ``plate_<i>.stl``; the families of issue 25's size bench.
+
+    With ``common = False`` plate ``i`` is the example plate stretched to size
+    ``NO_COMMON_SIZES[(i - 1) % 4]`` (its outline with it, the corner squares kept square):
+    the plates of one size share three corners, no grasp of the window serves every size,
+    and the design is a cover of several grippers. Returns the paths."""
     import trimesh
 
     folder = Path(folder)
@@ -123,7 +133,14 @@ def write_many_family(folder, count, pitch=7.0, seed=0):
     paths = []
     for i in range(count):
         rng = np.random.default_rng([seed, i])
-        v, f = sheet(lambda x, y, inside=many_outline(rng): inside(x, y) | _shared(x, y), WIDTH, HEIGHT, pitch, flat)
+        outline = many_outline(rng)
+        width, height = (WIDTH, HEIGHT) if common else NO_COMMON_SIZES[i % len(NO_COMMON_SIZES)]
+        sx, sy, c = WIDTH / width, HEIGHT / height, CORNER
+
+        def inside(x, y, outline=outline):
+            corners = ((x < c) | (x > width - c)) & ((y < c) | (y > height - c))
+            return outline(x * sx, y * sy) | (_shared(x, y) if common else corners)
+        v, f = sheet(inside, width, height, pitch, flat)
         q, r = np.linalg.qr(rng.normal(size=(3, 3)))
         q = q * np.sign(np.diag(r))
         if np.linalg.det(q) < 0:
