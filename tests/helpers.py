@@ -1,5 +1,7 @@
 """Shared test helpers: random candidate families, the brute-force join and the join
 under test run on the same features; a rotation, an OFF writer, the browser."""
+import functools
+import hashlib
 import itertools
 import math
 import os
@@ -105,6 +107,29 @@ def _position_ok(ok, grasps, keys, perms, g, pos_tol):
     return out
 
 
+def _remembered(fn):
+    """``fn(grasps, tol, cos_cone, pos_tol)`` computed once per distinct input (the brute
+    forces several tests check against: the same family drawn from the same seed is
+    joined by each search path and mode). The key digests every grasp's points, axes and
+    q; each caller gets its own copy of the answer."""
+    seen = {}
+
+    @functools.wraps(fn)
+    def remembered(grasps, tol, cos_cone, pos_tol=0.0):
+        h = hashlib.sha256()
+        for k in grasps:
+            pts, nrm, q = grasps[k]
+            h.update(repr((k, q)).encode())
+            h.update(np.ascontiguousarray(pts, dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(nrm, dtype=np.float64).tobytes())
+        key = (h.hexdigest(), float(tol), float(cos_cone), float(pos_tol))
+        if key not in seen:
+            seen[key] = fn(grasps, tol, cos_cone, pos_tol)
+        return dict(seen[key])
+    return remembered
+
+
+@_remembered
 def brute_force(grasps, tol, cos_cone, pos_tol=0.0):
     """All pairs, all 6 relabellings of the other grasp, straight from points and axes;
     with ``pos_tol`` also the contacts within it after the best rigid alignment."""
@@ -273,6 +298,7 @@ def _chirality(p, tol):
     return np.where(np.abs(h) <= tol * near, 0.0, np.sign(h))
 
 
+@_remembered
 def brute_force_n(grasps, tol, cos_cone, pos_tol=0.0):
     """All pairs, all n! relabellings of the other grasp: every contact-to-contact
     distance within +-tol, every axis in the cone (frame of contacts 0, 1, 2), no further

@@ -50,11 +50,19 @@ def renamed_family(example_family, tmp_path_factory):
     return folder
 
 
-@pytest.fixture()
-def done(example_family, tmp_path):
-    """A run folder with one complete run of the example family."""
-    out = tmp_path / "r"
+@pytest.fixture(scope="module")
+def one_run(example_family, tmp_path_factory):
+    out = tmp_path_factory.mktemp("one_run") / "r"
     run.run(example_family, out, _cfg(), log=lambda m: None)
+    return out
+
+
+@pytest.fixture()
+def done(one_run, tmp_path):
+    """A run folder with one complete run of the example family: a copy of one run (its
+    links are relative and its stage keys hold no paths), so each test changes its own."""
+    out = tmp_path / "r"
+    shutil.copytree(one_run, out, symlinks=True)
     return out
 
 

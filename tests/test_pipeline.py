@@ -72,7 +72,9 @@ def test_rigid_motion_and_shuffled_faces(example_family, tmp_path):
 
 
 def test_doors4_paper(shared, tmp_path):
-    result = _run(shared / "parts" / "doors4", tmp_path / "doors", overrides=["report.figures=false"], path="configs/paper.toml")
+    # the doors' shells are test_viewer's and bench_physics' (this test reads no sag)
+    result = _run(shared / "parts" / "doors4", tmp_path / "doors", overrides=["report.figures=false",
+                  "physics.sag_model=plate"], path="configs/paper.toml")
     assert result["common"], result
     assert 2100 <= min(result["boundary_triangles"].values())
     assert max(result["boundary_triangles"].values()) <= 2450

@@ -12,8 +12,9 @@ from pipeline import run
 from pipeline.core import config
 
 # the figures are test_report's; the plate keeps 90 runs fast (the shell's own keys are
-# rerun from the shell's OTHER value below, and its runs in test_physics and test_shell)
-BASE = ["quality.beta=5000", "report.figures=false", "physics.sag_model=plate"]
+# rerun from the shell's OTHER value below, and its runs in test_physics and test_shell);
+# 12 grasps ranked by physics when a key sets a rank other than q (OTHER's 3 still differs)
+BASE = ["quality.beta=5000", "report.figures=false", "physics.sag_model=plate", "cover.physics_top=12"]
 # another valid value for every key of the stages that cache (a new key must be added)
 OTHER = {
     "boundary.layers": 4,
