@@ -105,7 +105,8 @@ def test_bounded_mode_bounds_the_best_grasps_first(tmp_path, monkeypatch, first,
     is. Either way the join finds what the brute force finds."""
     monkeypatch.setattr(matches, "FIRST_BOUNDS", first)
     asked, bounds = [], matches.Searches.bounds
-    monkeypatch.setattr(matches.Searches, "bounds", lambda self, q_lo=-math.inf: asked.append(q_lo) or bounds(self, q_lo))
+    monkeypatch.setattr(matches.Searches, "bounds",
+                        lambda self, q_lo=-math.inf, **kw: asked.append(q_lo) or bounds(self, q_lo, **kw))
     rng = np.random.default_rng(5)
     fam = family(rng, n_parts=3, per_part=300)
     if far:
@@ -208,3 +209,26 @@ def test_lists_counted_past_4x_the_memory_budget_stop_the_join_before_it_builds_
     got, want, _, _, _ = join_and_brute_force(fam, np.random.default_rng(4), _cfg("matches.mode=full", f"matches.memory_gib={gib / 2}"),
                                               tmp_path / "c", 3)
     _assert_equal(got, want)
+
+
+@pytest.mark.parametrize("far", [False, True], ids=["common", "none common"])
+def test_bounds_of_the_grasps_that_reach_every_part_give_the_same_worst_table(tmp_path, far):
+    """Step 7 for only the grasps whose group reaches every other part (``every_grasp =
+    False``) gives step 8 the same ``worst`` rows as every grasp's bounds, and
+    ``reach_bounds`` then makes the rest: the ``bounds`` table the cover search reads is
+    every grasp's again."""
+    rng = np.random.default_rng(5)
+    fam = family(rng, n_parts=3, per_part=300)
+    if far:
+        fam["p_far"] = (fam["p0"][0] * 7.0, fam["p0"][1])
+    _, _, con, _, _ = join_and_brute_force(fam, rng, _cfg(), tmp_path, q_decimals=3)
+    searches = matches.Searches(con, matches.params(_cfg()), lambda m: None, len(fam))
+    rows = "select * from {} order by all"
+    n_all = searches.bounds()
+    every, worst = con.execute(rows.format("bounds")).fetchall(), con.execute(rows.format("worst")).fetchall()
+    assert searches.bounds(every_grasp=False) == n_all
+    assert con.execute(rows.format("worst")).fetchall() == worst
+    some = con.execute("select count(*) from bounds").fetchone()[0]
+    assert some < len(every) if far else some <= len(every)
+    searches.reach_bounds()
+    assert con.execute(rows.format("bounds")).fetchall() == every

@@ -540,13 +540,20 @@ class Searches:
 
     def __init__(self, con, p, log, parts):
         self.con, self.p, self.log, self.parts = con, p, log, parts
+        self.bounds_of_all = True     # table bounds holds every grasp's rows (the cover search reads them)
 
-    def bounds(self, q_lo=-math.inf):
-        """Steps 7-8 of the grasps of q at least ``q_lo``: table ``worst``; returns its row count."""
+    def bounds(self, q_lo=-math.inf, every_grasp=True):
+        """Steps 7-8 of the grasps of q at least ``q_lo``: table ``worst``; returns its row
+        count. ``every_grasp = False``: step 7 only for the grasps whose group reaches
+        every other part (table ``reach``), the only ones that can be in ``worst``, so
+        ``worst`` is the same; :meth:`reach_bounds` then makes the rest before a cover
+        search reads them (40 mixed-size plates: 112 s of bounds for 5.2 million grasps,
+        of which 2,197 reach every other part)."""
         p = self.p
         sql.materialise(self.con, "match/07_bounds",
                         {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"],
-                         "q_lo": q_lo})
+                         "q_lo": q_lo, "every_grasp": every_grasp, "others": self.parts - 1})
+        self.bounds_of_all = every_grasp and q_lo == -math.inf
         return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
 
     def q_at(self, k):
@@ -556,7 +563,15 @@ class Searches:
         return rows[0][0] if rows else None
 
     def reach_bounds(self):
-        """Table ``bounds`` (step 7) for the cover search: here already."""
+        """Table ``bounds`` (step 7) of every grasp, for the cover search: here already,
+        unless :meth:`bounds` made only some grasps'."""
+        if not self.bounds_of_all:
+            p = self.p
+            sql.materialise(self.con, "match/07_bounds",
+                            {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"],
+                             "pos_tol": p["pos_tol"], "q_lo": -math.inf, "every_grasp": True,
+                             "others": self.parts - 1})
+            self.bounds_of_all = True
 
     def search(self, what, refute=False):
         """Search the grasps of table ``todo`` (see :func:`search`)."""
@@ -722,7 +737,7 @@ def bounded(con, log, keep, searches, no_common="all"):
     best = _proven(con, keep)
     if q_lo is not None and (best is None or best < q_lo):
         q_lo = None
-        n_worst = searches.bounds()
+        n_worst = searches.bounds(every_grasp=False)
         best = _proven(con, keep)
     log(f"matches: bounds: {n_worst:,} grasps "
         + (f"of q >= {q_lo:.6g} (the {FIRST_BOUNDS:,} best; the others cannot beat the common grasp they prove) "

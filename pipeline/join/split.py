@@ -104,7 +104,9 @@ class RangeSearches:
             f"(sizes {', '.join(str(r[3]) for r in rows)}) on {len(self.actors)} Ray actors "
             f"({time.perf_counter() - t:.1f} s)")
 
-    def bounds(self, q_lo=-math.inf):
+    def bounds(self, q_lo=-math.inf, every_grasp=True):
+        """Steps 7-8 on every range (each range makes every grasp's rows: ``every_grasp``
+        is the local join's saving only)."""
         tables = self.cluster.get([a.bounds.remote(self.parts, q_lo) for a in self.actors], "matches: bounds")
         self._table("worst", tables)
         return self.con.execute("select count(*) from worst").fetchall()[0][0]

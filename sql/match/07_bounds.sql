@@ -3,7 +3,10 @@
 -- member in reach (no match is better), and whether the core's best member is a match
 -- (core_match, exact test), with its q (core_q: the best match is at least this good). A
 -- part where no member in reach can pass the axis test (axes_within) is not reached.
--- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg, $pos_tol, $q_lo
+-- (with $every_grasp false only the grasps whose group reaches all $others other parts: the
+-- only ones step 8 keeps)
+-- input tables: refs, reach, members; parameters: $tol, $cos_cone, $cone_deg, $pos_tol, $q_lo,
+-- $every_grasp, $others
 select
     r.part, r.candidate, r.q, t.match_part, r.group_id,
     u.q as q_max,
@@ -23,5 +26,6 @@ join members as u
 left join members as k
     on k.part = t.match_part and k.member_order = t.core_top
 where r.q >= $q_lo
+  and ($every_grasp or r.group_id in (select group_id from reach group by group_id having count(*) = $others))
   and axes_within(r.polar_0, r.polar_0, r.polar_1, r.polar_1, r.polar_2, r.polar_2,
                   t.polar_lo_0, t.polar_hi_0, t.polar_lo_1, t.polar_hi_1, t.polar_lo_2, t.polar_hi_2, $cone_deg)
