@@ -549,12 +549,17 @@ class Searches:
         ``worst`` is the same; :meth:`reach_bounds` then makes the rest before a cover
         search reads them (40 mixed-size plates: 112 s of bounds for 5.2 million grasps,
         of which 2,197 reach every other part)."""
+        self._step_7(q_lo, every_grasp)
+        return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
+
+    def _step_7(self, q_lo, every_grasp):
+        """Table ``bounds`` (step 7) of the grasps of q at least ``q_lo`` (``every_grasp``
+        false: only those whose group reaches every other part)."""
         p = self.p
         sql.materialise(self.con, "match/07_bounds",
                         {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"],
                          "q_lo": q_lo, "every_grasp": every_grasp, "others": self.parts - 1})
         self.bounds_of_all = every_grasp and q_lo == -math.inf
-        return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
 
     def q_at(self, k):
         """The ``k``-th highest q of the reference grasps (ties counted), or None when there
@@ -566,12 +571,7 @@ class Searches:
         """Table ``bounds`` (step 7) of every grasp, for the cover search: here already,
         unless :meth:`bounds` made only some grasps'."""
         if not self.bounds_of_all:
-            p = self.p
-            sql.materialise(self.con, "match/07_bounds",
-                            {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"],
-                             "pos_tol": p["pos_tol"], "q_lo": -math.inf, "every_grasp": True,
-                             "others": self.parts - 1})
-            self.bounds_of_all = True
+            self._step_7(-math.inf, every_grasp=True)
 
     def search(self, what, refute=False):
         """Search the grasps of table ``todo`` (see :func:`search`)."""

@@ -112,8 +112,8 @@ def many_outline(rng):
     return inside
 
 
-# the family with no common grasp: four sizes of plate (same area within 12 %, aspect 1.33
-# to 3.4), plate i of size i % 4; the plates of one size share their three corner squares
+# the mixed-size family: four sizes of plate (the same area within 2 %, aspect 1.33 to
+# 3.37), plate i of size i % 4; the plates of one size share their corner squares
 NO_COMMON_SIZES = ((400.0, 300.0), (480.0, 250.0), (560.0, 215.0), (640.0, 190.0))
 
 
@@ -124,8 +124,9 @@ def write_many_family(folder, count, pitch=7.0, seed=0, common=True):
 
     With ``common = False`` plate ``i`` is the example plate stretched to size
     ``NO_COMMON_SIZES[(i - 1) % 4]`` (its outline with it, the corner squares kept square):
-    the plates of one size share three corners, no grasp of the window serves every size,
-    and the design is a cover of several grippers. Returns the paths."""
+    the plates of one size share their corners, no corner grasp of one size matches
+    another's, and the paper's window holds no grasp common to every size (the descent
+    below it finds one). Returns the paths."""
     import trimesh
 
     folder = Path(folder)
@@ -138,8 +139,9 @@ def write_many_family(folder, count, pitch=7.0, seed=0, common=True):
         sx, sy, c = WIDTH / width, HEIGHT / height, CORNER
 
         def inside(x, y, outline=outline):
-            corners = ((x < c) | (x > width - c)) & ((y < c) | (y > height - c))
-            return outline(x * sx, y * sy) | (_shared(x, y) if common else corners)
+            if common:
+                return outline(x, y) | _shared(x, y)
+            return outline(x * sx, y * sy) | (((x < c) | (x > width - c)) & ((y < c) | (y > height - c)))
         v, f = sheet(inside, width, height, pitch, flat)
         q, r = np.linalg.qr(rng.normal(size=(3, 3)))
         q = q * np.sign(np.diag(r))
