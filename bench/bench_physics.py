@@ -12,7 +12,9 @@ cover and join seconds and the chosen grasp's worst-part values. ``shell`` runs 
 family once (default: the shell sag) and reports the design stage's physics seconds,
 each placement's shell sag against the plate's on the same placement, and the
 refinement check: the shell sag again with ``physics.shell_refine = 1`` (every triangle
-split into four, the contact on the middle child), and the change. Results
+of the shell's mesh split into four, the contact on the middle child), and the change,
+and, with the graded mesh (``physics.shell_mesh``), the sag on the part's own
+triangulation and its seconds. Results
 go to ``bench/out/physics.json``.
 """
 import argparse
@@ -140,7 +142,6 @@ def rank(repeat):
 def shell(only=None):
     from pipeline.core import config
     from pipeline.design import physics
-    from pipeline.design import shell as shells
     from pipeline.mesh import parts as parts_mod
 
     out = {}
@@ -153,6 +154,7 @@ def shell(only=None):
             continue
         cfg = config.load(ROOT / cfg_path, sets)
         fine_cfg = config.load(ROOT / cfg_path, sets + ["physics.shell_refine=1"])
+        own_cfg = config.load(ROOT / cfg_path, sets + ["physics.shell_mesh=part"])
         files = {p.stem: p for p in parts_mod.discover(parts)}
         rows = []
         for gi, g in enumerate(r["doc"]["grasps"]):
@@ -163,18 +165,21 @@ def shell(only=None):
                 plate = physics.Plate(part, cfg).sag(pts, faces)["sag_mm"]
                 gravity = -np.array(pl["transform"])[2, :3]
                 t = time.perf_counter()
-                try:
-                    again = shells.Shell(part, fine_cfg, thick).sag(pts, faces, gravity, timeout=600)["sag_mm"]
-                except shells.SolverError as e:
-                    again = None
-                    print(f"    {name}: the refined solve failed: {e}", flush=True)
+                again = _shell_sag(part, fine_cfg, thick, pts, faces, gravity)
+                refined_s = time.perf_counter() - t
+                t = time.perf_counter()
+                own = (_shell_sag(part, own_cfg, thick, pts, faces, gravity)
+                       if cfg["physics"]["shell_mesh"] != "part" else pl["sag_mm"])
                 row = {"grasp": gi, "part": name, "triangles": len(part.faces), "shell_mm": pl["sag_mm"],
-                       "plate_mm": plate, "refined_mm": again, "refined_seconds": time.perf_counter() - t,
+                       "sag_model": pl["sag_model"], "plate_mm": plate, "refined_mm": again,
+                       "refined_seconds": refined_s, "part_mesh_mm": own, "part_mesh_seconds": time.perf_counter() - t,
                        "change": None if again is None or not pl["sag_mm"] else again / pl["sag_mm"] - 1}
                 rows.append(row)
                 ch = "-" if row["change"] is None else f"{100 * row['change']:+.1f} %"
-                print(f"    grasp {gi} {name} ({len(part.faces)} triangles): shell {pl['sag_mm']} mm, plate "
-                      f"{plate} mm; refined x4 {again} mm ({ch}, {row['refined_seconds']:.1f} s)", flush=True)
+                print(f"    grasp {gi} {name} ({len(part.faces)} triangles): shell {pl['sag_mm']} mm "
+                      f"({pl['sag_model'].split(', on ')[-1]}), on the part's triangulation {own} mm "
+                      f"({row['part_mesh_seconds']:.1f} s), plate {plate} mm; refined x4 {again} mm ({ch}, "
+                      f"{refined_s:.1f} s)", flush=True)
         out[f"{label} shell"] = {"physics_seconds": r["physics_design"], "design_seconds": r["seconds"]["design"],
                                  "total_seconds": r["total"], "placements": rows}
         worst = max((abs(x["change"]) for x in rows if x["change"] is not None), default=None)
@@ -182,6 +187,21 @@ def shell(only=None):
               f"run {r['total']:.1f} s); {len(rows)} placements; largest refinement change "
               f"{'-' if worst is None else f'{100 * worst:.1f} %'}", flush=True)
     return out
+
+
+def _shell_sag(part, cfg, thickness, points, faces, gravity):
+    """The shell sag of one placement as the run computes it (``physics.shell_mesh``), or
+    None when the solve fails (printed)."""
+    from pipeline.design import shell as shells
+
+    cfg = {**cfg, "physics": {**cfg["physics"], "solver_timeout_s": 600.0}}
+    try:
+        if cfg["physics"]["shell_mesh"] == "graded":
+            return shells.graded_sag(part, cfg, thickness, points, faces, gravity)["sag_mm"]
+        return shells.Shell(part, cfg, thickness).sag(points, faces, gravity)["sag_mm"]
+    except shells.SolverError as e:
+        print(f"    {part.name}: the solve failed: {e}", flush=True)
+        return None
 
 
 def main(argv=None):

@@ -51,6 +51,8 @@ OTHER = {
     "physics.pad_radius_mm": 25.0,
     "physics.sag_model": "shell",
     "physics.nonlinear": True,
+    "physics.shell_mesh": "part",
+    "physics.shell_element_mm": 40.0,
     "physics.shell_refine": 1,
     "physics.solver_timeout_s": 0.001,
     "physics.max_sag_mm": 5.0,

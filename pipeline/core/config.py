@@ -139,8 +139,14 @@ SCHEMA = (
                 "plate": "a Kirchhoff plate on the part projected onto its best-fit plane (the check on flat parts)"}),
     _k("physics.nonlinear", False, "bool", "the shell's sag with geometric nonlinearity (NLGEOM: large "
        "deflection, membrane stiffening); worth it once the linear sag passes the thickness", "cover design"),
-    _k("physics.shell_refine", 0, "int", "times the part's triangulation is split into four for the shell "
-       "alone (each halves the element size and costs about 4x; the refinement check in benchmarks.md)",
+    _k("physics.shell_mesh", "graded", "choice", "the triangulation the shell sag is solved on", "cover design",
+       choices={"graded": "the part remeshed by gmsh for each placement: pad radius / 2 at the pads, "
+                          "physics.shell_element_mm away from them (physics.md)",
+                "part": "the part's own triangulation"}),
+    _k("physics.shell_element_mm", 0.0, "float", "the graded shell mesh's element size away from the pads (mm; 0: "
+       "the part's largest extent / 20)", "cover design", lo=0),
+    _k("physics.shell_refine", 0, "int", "times the shell's triangulation is split into four "
+       "(each halves the element size and costs about 4x; the refinement check in benchmarks.md)",
        "cover design", lo=0, hi=3),
     _k("physics.solver_timeout_s", 120.0, "float", "time limit of one shell solve (s); past it the placement's "
        "sag is null with the reason", "cover design", lo=0, lo_open=True),

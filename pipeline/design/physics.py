@@ -380,6 +380,7 @@ class Evaluator:
         self.workers = workers or max(1, min(os.cpu_count() or 1, 8))
         self.props, self.plates, self.shells, self.seconds, self.placements = {}, {}, {}, 0.0, 0
         self._memo, self.deflections, self.decks, self.notes = {}, {}, {}, []
+        self.not_graded = {}                 # part name -> why its graded shell mesh did not serve
         self.sag_model = cfg["physics"]["sag_model"]
         if self.sag_model == "shell" and shell.solver() is None and self._wants("sag"):
             self.sag_model = "plate"
@@ -455,17 +456,20 @@ class Evaluator:
         """The sag of each new placement ``key -> (part, points, normals, faces, transform)``."""
         if self.sag_model == "plate":
             return {key: self._plate_sag(key, part, points, faces) for key, (part, points, _, faces, _) in todo.items()}
-        solves = {}
+        graded = self.cfg["physics"]["shell_mesh"] == "graded"
+        solves = {}                                 # a part whose remesh did not serve once is not remeshed again
         for key, (part, points, _, faces, transform) in todo.items():
             sh = self.shell(part)                     # built here, once per part, before the pool
             gravity = -np.asarray(transform, float)[:3, :3][2]    # the gripper's -z in part coordinates
-            solves[key] = (sh, points, faces, gravity)
+            solves[key] = (part, sh, points, faces, gravity)
         out = {}
         with ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
-            futures = {key: pool.submit(sh.sag, points, faces, gravity, self.workdir)
-                       for key, (sh, points, faces, gravity) in solves.items()}
+            futures = {key: pool.submit(shell.graded_sag, part, self.cfg, sh.thickness, points, faces, gravity,
+                                        self.workdir, sh) if graded and part.name not in self.not_graded else
+                       pool.submit(sh.sag, points, faces, gravity, self.workdir)
+                       for key, (part, sh, points, faces, gravity) in solves.items()}
             for key, fut in futures.items():
-                out[key] = self._shell_result(key, solves[key][0], fut)
+                out[key] = self._shell_result(key, solves[key][0], solves[key][1], fut)
         return out
 
     def _plate_sag(self, key, part, points, faces):
@@ -478,7 +482,7 @@ class Evaluator:
                 "sag_reason": None if r["sag_mm"] is not None else "no piece of the plate is held at three points "
                                                                    "off one line"}
 
-    def _shell_result(self, key, sh, fut):
+    def _shell_result(self, key, part, sh, fut):
         model = "CalculiX S6 shells on the part in 3D" + (", NLGEOM" if sh.nonlinear else ", linear")
         try:
             r = fut.result()
@@ -489,8 +493,13 @@ class Evaluator:
         if r["held_area_fraction"] < 0.5:
             model += (f"; the pads hold only {100 * r['held_area_fraction']:.0f} % of the part's area (pieces no "
                       "pad holds are left out), so the value describes those pieces only")
+        if r.get("graded") is False:
+            self.not_graded[part.name] = r["mesh"].split(", not graded: ", 1)[1]
+        elif part.name in self.not_graded and "graded" not in r:
+            r["mesh"] += f", not graded: {self.not_graded[part.name]} (at an earlier placement)"
+        model += f", on {r['mesh']}"
         u = r["displacement"]
-        self.deflections[key] = {"points": sh.nodes, "w": np.linalg.norm(u, axis=1), "u": u}
+        self.deflections[key] = {"points": r["nodes"], "w": np.linalg.norm(u, axis=1), "u": u}
         if self.keep_decks:
             self.decks[key] = r["deck"]
         return {"sag_mm": r["sag_mm"], "sag_at": r["sag_at"], "sag_model": model, "sag_flat": None,

@@ -1,7 +1,8 @@
-"""Sag from a shell model: CalculiX S6 shells on the part's own triangulation, in 3D.
+"""Sag from a shell model: CalculiX S6 shells on the part in 3D.
 
-The part as it is (walls, flanges and bends included, nothing projected): each triangle
-is one S6 element (a 6-node shell triangle, quadratic), its midside nodes at the edge
+The part as it is (walls, flanges and bends included, nothing projected), on its own
+triangulation or on a placement's graded remesh of it (:func:`graded_sag`,
+:mod:`pipeline.design.remesh`): each triangle is one S6 element (a 6-node shell triangle, quadratic), its midside nodes at the edge
 midpoints of our triangulation, so the deck's corner nodes are the part's vertices.
 Thickness as for every placement (given: :func:`pipeline.design.physics.thickness_mm`), E, nu
 and density from ``[physics]``, gravity along the gripper's -z axis (the loads' frame),
@@ -33,6 +34,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..core.geometry import edge_midpoints, edges, face_geometry, side_pairs, subdivide
+from . import remesh
 
 CCX = "ccx"
 PACKAGE = "calculix-ccx"
@@ -100,10 +102,12 @@ class Shell:
     sides 1-2, 2-3, 3-1), ``element_of (f,) int``: the element of each part face (-1 for a
     zero-area triangle, left out). With ``physics.shell_refine = r`` the triangulation is
     first split into four r times (:func:`pipeline.core.geometry.subdivide`), and a part
-    face's element is its middle descendant, which holds its centroid.
+    face's element is its middle descendant, which holds its centroid. ``mesh`` (``vertices
+    (v, 3), faces (f, 3)``, a graded remesh of the part: :mod:`pipeline.design.remesh`)
+    replaces the part's triangulation; faces are then that mesh's.
     """
 
-    def __init__(self, part, cfg, thickness):
+    def __init__(self, part, cfg, thickness, mesh=None):
         ph = cfg["physics"]
         self.part_name = part.name
         self.thickness = float(thickness)
@@ -114,7 +118,8 @@ class Shell:
         self.nonlinear = bool(ph["nonlinear"])
         self.timeout = float(ph["solver_timeout_s"])
         self.refine = int(ph["shell_refine"])
-        vertices, faces, middle = part.vertices, part.faces, np.arange(len(part.faces))
+        vertices, faces = (part.vertices, part.faces) if mesh is None else mesh
+        middle = np.arange(len(faces))
         for _ in range(self.refine):          # a contact's triangle becomes its middle child
             vertices, faces = subdivide(vertices, faces)
             middle = 4 * middle + 3
@@ -139,11 +144,15 @@ class Shell:
         side = sp.csr_matrix((np.ones(3 * k), (tri, edge_id.reshape(-1))), shape=(k, max(n_edges, 1)))
         self.piece = connected_components(side @ side.T, directed=False)[1]
 
-    def pad_nodes(self, point, face):
-        """Nodes a pad at ``point`` (part coordinates) on part face ``face`` fixes."""
+    def pad_nodes(self, point, face=None):
+        """Nodes a pad at ``point`` (part coordinates) on face ``face`` of the shell's
+        triangulation fixes (None: the element nearest ``point``)."""
         d = np.linalg.norm(self.nodes - point, axis=1)
         fixed = set(np.flatnonzero(d <= self.pad_radius).tolist())
-        if self.element_of[face] >= 0:
+        if face is None:
+            centres = self.nodes[self.elements[:, :3]].mean(axis=1)
+            fixed.update(self.elements[int(np.argmin(np.linalg.norm(centres - point, axis=1)))].tolist())
+        elif self.element_of[face] >= 0:
             fixed.update(self.elements[self.element_of[face]].tolist())
         if len(fixed) < 3:
             fixed.update(np.argsort(d)[:3].tolist())
@@ -246,22 +255,57 @@ class Shell:
 
     def sag(self, points, faces, gravity, workdir=None, timeout=None):
         """The largest displacement under the part's weight held at pads around ``points
-        (n, 3)`` (part coordinates) on part ``faces (n,)``, gravity along ``gravity (3,)``;
-        ``timeout`` overrides ``physics.solver_timeout_s``.
+        (n, 3)`` (part coordinates) on ``faces (n,)`` of the shell's triangulation (None:
+        the nearest), gravity along ``gravity (3,)``; ``timeout`` overrides
+        ``physics.solver_timeout_s``.
 
         Returns
         -------
         dict
             ``sag_mm``, ``sag_at`` (3,) where it is (part coordinates), ``displacement``
-            (m, 3) at :attr:`nodes`, ``held_area_fraction``, ``deck`` (the input text).
+            (m, 3) at ``nodes`` (:attr:`nodes`), ``held_area_fraction``, ``deck`` (the input
+            text), ``mesh`` (what the shell's triangulation is, in words).
         """
+        faces = [None] * len(points) if faces is None else faces
         fixed = np.unique(np.concatenate([self.pad_nodes(p, f) for p, f in zip(points, faces)]))
         text, model = self.deck(fixed, gravity)
         u = self.solve(text, model, workdir, timeout)
         size = np.linalg.norm(u, axis=1)
         k = int(np.argmax(size))
-        return {"sag_mm": float(size[k]), "sag_at": self.nodes[k].tolist(), "displacement": u,
-                "held_area_fraction": model["held_area_fraction"], "deck": text}
+        return {"sag_mm": float(size[k]), "sag_at": self.nodes[k].tolist(), "displacement": u, "nodes": self.nodes,
+                "held_area_fraction": model["held_area_fraction"], "deck": text,
+                "mesh": f"the part's triangulation ({len(self.elements)} elements)"}
+
+
+def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=None):
+    """:meth:`Shell.sag` of one placement on its graded mesh (:mod:`pipeline.design.remesh`),
+    ``points (n, 3)`` on part ``faces (n,)``. The graded mesh only coarsens: where the part's
+    triangulation is not :data:`pipeline.design.remesh.COARSEN` times the fewest triangles a
+    graded mesh holds, where the remesh would hold more triangles than the part's own
+    triangulation, or where gmsh cannot remesh the part,
+    the sag is the part's own triangulation's (``own``, its :class:`Shell`, built here when
+    None), and ``mesh`` says why; ``graded`` is False then."""
+    own = own or Shell(part, cfg, thickness)
+    why, count = None, int((own.element_of >= 0).sum())
+    fewest = remesh.fewest_triangles(part.vertices, part.faces, points, cfg)
+    if count < remesh.COARSEN * fewest:
+        why = f"it is not finer than needed (a graded mesh holds {fewest:.0f} triangles or more)"
+    else:
+        try:
+            v, f, info = remesh.graded(part.vertices, part.faces, points, cfg, workdir)
+        except remesh.RemeshError as e:
+            why = str(e)
+        else:
+            if len(f) >= count:
+                why = f"the graded remesh held more ({len(f)} triangles)"
+    if why is not None:
+        r = own.sag(points, faces, gravity, workdir)
+        r.update(mesh=r["mesh"] + f", not graded: {why}", graded=False)
+        return r
+    r = Shell(part, cfg, thickness, mesh=(v, f)).sag(points, None, gravity, workdir)
+    r.update(mesh=f"a graded remesh ({len(f)} triangles of {info['h_pad_mm']:.3g} mm at the pads to "
+                  f"{info['h_mm']:.3g} mm, physics.shell_element_mm)", graded=True)
+    return r
 
 
 def last_displacements(text):
