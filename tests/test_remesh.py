@@ -87,10 +87,9 @@ def test_the_graded_sag_of_a_curved_panel_held_at_its_corners_is_converged():
     own = shell.Shell(part, CFG, 1.0)
     sag = {}
     for h in (0, 20):
-        r = shell.graded_sag(part, config.load(None, [f"physics.shell_element_mm={h}"]), 1.0, pts, None,
-                             [0.0, 0.0, -1.0], own=own)
-        assert r["graded"], r["mesh"]
-        sag[h] = r["sag_mm"]
+        cfg = config.load(None, [f"physics.shell_element_mm={h}"])
+        mesh = remesh.graded(part.vertices, part.faces, pts, cfg)[:2]
+        sag[h] = shell.Shell(part, cfg, 1.0, mesh=mesh).sag(pts, None, [0.0, 0.0, -1.0])["sag_mm"]
     assert sag[0] == pytest.approx(sag[20], rel=0.03)       # 2x finer away from the pads: the same
     assert sag[0] > 1.05 * own.sag(pts, None, [0.0, 0.0, -1.0])["sag_mm"]
 
@@ -105,11 +104,11 @@ def test_a_part_not_finer_than_needed_is_not_remeshed():
 
 
 def test_a_remesh_that_holds_more_triangles_than_the_part_is_not_used():
-    # a tube of R = 10 mm, 600 mm long: its curvature asks elements of 2 pi R / 12 = 5 mm,
-    # more than the part's 960 triangles, though they are 3x the fewest a graded mesh holds
+    # a tube of R = 10 mm, 1.2 m long: its curvature asks elements of 2 pi R / 12 = 5 mm (7.5 mm,
+    # the least size), about 3,000, more than the part's 2,400, which are 10x the fewest
     ccx()
-    part = grid(1.8 * np.pi * 10.0, 600.0, 24, 20, radius=10.0)
-    pts = part.vertices[[0, 20, 24 * 21]]
+    part = grid(1.8 * np.pi * 10.0, 1200.0, 24, 50, radius=10.0)
+    pts = part.vertices[[0, 50, 24 * 51]]
     assert len(part.faces) >= remesh.COARSEN * remesh.fewest_triangles(part.vertices, part.faces, pts, CFG)
     r = shell.graded_sag(part, CFG, 1.0, pts, None, [0.0, 0.0, -1.0])
     assert not r["graded"] and "not graded: the graded remesh held more" in r["mesh"]

@@ -46,7 +46,7 @@ PAD_ELEMENTS = 2.0          # h_pad = pad radius / this
 EXTENT_ELEMENTS = 20.0       # h (auto) = the part's largest extent / this
 RAMP = 2.0                   # h reaches h at 2 r + RAMP h from a contact
 CURVATURE_ELEMENTS = 12      # and no more than 2 pi R / this where the sheet curves with radius R
-COARSEN = 3.0                # remesh only a part with this x fewest_triangles or more
+COARSEN = 4.0                # remesh only a part with this x fewest_triangles or more
 AREA_TOL = 0.02              # the remesh's area must be the part's within this fraction
 TIMEOUT_S = 60.0             # gmsh's time limit (s), or physics.solver_timeout_s when shorter
 
