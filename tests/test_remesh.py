@@ -167,9 +167,10 @@ def test_the_evaluator_solves_each_placement_on_its_graded_mesh_and_keeps_that_f
     ccx()
     part = square(60, a=600.0)
     faces = [int(np.argmin(np.linalg.norm(part.vertices[part.faces].mean(axis=1) - p, axis=1))) for p in PADS]
-    ev = physics.Evaluator(CFG)
+    ev = physics.Evaluator(CFG, keep_decks=True)
     out = ev.evaluate(part, PADS, np.tile([0.0, 0.0, 1.0], (3, 1)), faces, np.eye(4), PADS)
     assert "a graded remesh" in out["sag_model"]
+    assert "S6 shells on a graded remesh of the part" in next(iter(ev.decks.values()))
     field = next(iter(ev.deflections.values()))
     assert len(field["points"]) == len(field["u"]) and len(field["points"]) < len(ev.shell(part).nodes) / 2
     assert field["w"].max() == pytest.approx(out["sag_mm"])

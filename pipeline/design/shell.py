@@ -119,6 +119,7 @@ class Shell:
         self.timeout = float(ph["solver_timeout_s"])
         self.refine = int(ph["shell_refine"])
         vertices, faces = (part.vertices, part.faces) if mesh is None else mesh
+        self.mesh_words = "the part's triangulation" if mesh is None else "a graded remesh of the part (gmsh)"
         middle = np.arange(len(faces))
         for _ in range(self.refine):          # a contact's triangle becomes its middle child
             vertices, faces = subdivide(vertices, faces)
@@ -194,7 +195,7 @@ class Shell:
         fixed_n = number[np.intersect1d(np.asarray(fixed, int), used)]
         pinned_n = number[np.setdiff1d(np.intersect1d(np.asarray(pinned, int), used), np.asarray(fixed, int))]
         lines = ["*HEADING", title or f"smcog sag of {self.part_name}",
-                 "** units: mm, N, tonne, s; S6 shells on the part's triangulation",
+                 f"** units: mm, N, tonne, s; S6 shells on {self.mesh_words}",
                  "*NODE, NSET=NALL"]
         lines += [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(self.nodes[used].tolist())]
         lines.append("*ELEMENT, TYPE=S6, ELSET=EALL")
