@@ -99,7 +99,7 @@ def test_a_part_not_finer_than_needed_is_not_remeshed():
     part = square(16, a=600.0)                              # 512 triangles of 53 mm
     assert len(part.faces) < remesh.COARSEN * remesh.fewest_triangles(part.vertices, part.faces, PADS, CFG)
     r = shell.graded_sag(part, CFG, 1.0, PADS, None, [0.0, 0.0, -1.0])
-    assert not r["graded"] and len(r["nodes"]) == len(shell.Shell(part, CFG, 1.0).nodes)
+    assert r["not_graded"] and len(r["nodes"]) == len(shell.Shell(part, CFG, 1.0).nodes)
     assert "not graded: it is not finer than needed" in r["mesh"]
 
 
@@ -111,7 +111,7 @@ def test_a_remesh_that_holds_more_triangles_than_the_part_is_not_used():
     pts = part.vertices[[0, 50, 24 * 51]]
     assert len(part.faces) >= remesh.COARSEN * remesh.fewest_triangles(part.vertices, part.faces, pts, CFG)
     r = shell.graded_sag(part, CFG, 1.0, pts, None, [0.0, 0.0, -1.0])
-    assert not r["graded"] and "not graded: the graded remesh held more" in r["mesh"]
+    assert r["not_graded"] and "not graded: the graded remesh held more" in r["mesh"]
     assert len(r["nodes"]) == len(shell.Shell(part, CFG, 1.0).nodes)
 
 

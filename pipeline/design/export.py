@@ -14,14 +14,13 @@
   process, so the CAD kernel's console output stays out of the run's log.
 """
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..core import store
+from ..core.child import run_module
 
 MARKER_MM = 5.0
 ROD_MM = 40.0
@@ -118,12 +117,9 @@ def write_step(doc, path):
         spec.write_text(json.dumps(segments(doc)))
         step = tmp.with_suffix(".step")
         try:
-            env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
-            proc = subprocess.run([sys.executable, "-m", "pipeline.design.export", str(spec), str(step)],
-                                  capture_output=True, text=True, timeout=120, env=env)
-            if proc.returncode != 0 or not step.exists():
-                raise RuntimeError(f"{path}: gmsh could not write the STEP file: "
-                                   f"{(proc.stderr.strip().splitlines() or ['no message'])[-1]}")
+            why = run_module("pipeline.design.export", [spec, step], 120, step)
+            if why is not None:
+                raise RuntimeError(f"{path}: gmsh could not write the STEP file: {why}")
             step.replace(tmp)
         finally:
             spec.unlink(missing_ok=True)

@@ -457,15 +457,16 @@ class Evaluator:
         if self.sag_model == "plate":
             return {key: self._plate_sag(key, part, points, faces) for key, (part, points, _, faces, _) in todo.items()}
         graded = self.cfg["physics"]["shell_mesh"] == "graded"
-        solves = {}                                 # a part whose remesh did not serve once is not remeshed again
+        solves = {}
         for key, (part, points, _, faces, transform) in todo.items():
             sh = self.shell(part)                     # built here, once per part, before the pool
             gravity = -np.asarray(transform, float)[:3, :3][2]    # the gripper's -z in part coordinates
             solves[key] = (part, sh, points, faces, gravity)
         out = {}
         with ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
+            # a part whose remesh did not serve once is not remeshed again (self.not_graded)
             futures = {key: pool.submit(shell.graded_sag, part, self.cfg, sh.thickness, points, faces, gravity,
-                                        self.workdir, sh) if graded and part.name not in self.not_graded else
+                                        self.workdir, sh, self.not_graded.get(part.name)) if graded else
                        pool.submit(sh.sag, points, faces, gravity, self.workdir)
                        for key, (part, sh, points, faces, gravity) in solves.items()}
             for key, fut in futures.items():
@@ -493,10 +494,8 @@ class Evaluator:
         if r["held_area_fraction"] < 0.5:
             model += (f"; the pads hold only {100 * r['held_area_fraction']:.0f} % of the part's area (pieces no "
                       "pad holds are left out), so the value describes those pieces only")
-        if r.get("graded") is False:
-            self.not_graded[part.name] = r["mesh"].split(", not graded: ", 1)[1]
-        elif part.name in self.not_graded and "graded" not in r:
-            r["mesh"] += f", not graded: {self.not_graded[part.name]} (at an earlier placement)"
+        if r.get("not_graded") is not None:
+            self.not_graded.setdefault(part.name, r["not_graded"])
         model += f", on {r['mesh']}"
         u = r["displacement"]
         self.deflections[key] = {"points": r["nodes"], "w": np.linalg.norm(u, axis=1), "u": u}

@@ -20,18 +20,16 @@ this a 0.79 mm bent panel of openamr sagged 20 % less than on a fine mesh). The 
 lie on the part's triangulation, so the shape is the part's; a remesh whose area is not
 the part's within :data:`AREA_TOL` is refused. The remesh is for parts finer than needed:
 one whose triangulation is not :data:`COARSEN` times :func:`fewest_triangles` is not
-remeshed (on openamr's Center bracket gmsh took 18 s to give twice its 7,938 triangles). Measured (benchmarks.md, "The shell sag"):
-a door's 9,700 triangles become about 1,500, its solve 3-4x faster, the sag within the
-refinement check.
+remeshed (on openamr's Center bracket gmsh took 18 s to give twice its 7,938
+triangles). Measured (benchmarks.md, "The shell sag"): a door's 9,700 triangles become
+about 1,200, its solve 3-4x faster, the sag within the refinement check.
 
-The meshing runs in a child process (``python -m pipeline.design.remesh in.npz out.npz``),
-as the CAD mesher does, so that gmsh failing, crashing or hanging on a strange surface
+The meshing runs in a child process (``python -m pipeline.design.remesh in.npz out.npz``,
+:func:`pipeline.core.child.run_module`), as the CAD mesher does, so that gmsh failing, crashing or hanging on a strange surface
 costs that placement its remesh (:class:`RemeshError`; the shell then uses the part's own
 triangulation and says so), not the run.
 """
-import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -39,7 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.child import run_module
 from ..core.geometry import edges, face_geometry
+from ..mesh.cad import triangles
 
 FEATURE_ANGLE_DEG = 40.0     # edges sharper than this bound gmsh's patches (bends, flange edges)
 PAD_ELEMENTS = 2.0          # h_pad = pad radius / this
@@ -140,15 +140,13 @@ def graded(vertices, faces, points, cfg, workdir=None, timeout=None):
         src, dst = Path(tmp, "in.npz"), Path(tmp, "out.npz")
         np.savez(src, vertices=np.asarray(vertices, float), faces=np.asarray(faces, np.int64),
                  points=np.asarray(points, float), sizes=np.array([h_pad, h, r]))
-        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
         try:
-            proc = subprocess.run([sys.executable, "-m", "pipeline.design.remesh", str(src), str(dst)],
-                                  capture_output=True, text=True, timeout=timeout, env=env)
+            why = run_module("pipeline.design.remesh", [src, dst], timeout, dst)
         except subprocess.TimeoutExpired:
-            raise RemeshError(f"gmsh passed its time limit of {timeout:g} s (physics.solver_timeout_s)") from None
-        if proc.returncode != 0 or not dst.exists():
-            lines = [ln for ln in (proc.stderr or "").splitlines() if ln.strip()]
-            raise RemeshError(f"gmsh failed: {lines[-1] if lines else f'exit status {proc.returncode}'}")
+            raise RemeshError(f"gmsh passed its time limit of {timeout:g} s (remesh.TIMEOUT_S, or "
+                              "physics.solver_timeout_s when shorter)") from None
+        if why is not None:
+            raise RemeshError(f"gmsh failed: {why}")
         with np.load(dst) as z:
             v, f = z["vertices"].astype(np.float64), z["faces"].astype(np.int64)
     if len(f) == 0:
@@ -191,16 +189,9 @@ def _child(src, dst):
         gmsh.model.mesh.field.setString(field, "F", size_expression(points, h_pad, h, r))
         gmsh.model.mesh.field.setAsBackgroundMesh(field)
         gmsh.model.mesh.generate(2)
-        tags, coords, _ = gmsh.model.mesh.getNodes()
-        index = np.full(int(tags.max()) + 1 if len(tags) else 1, -1, dtype=np.int64)
-        index[tags.astype(np.int64)] = np.arange(len(tags))
-        tris = [index[np.asarray(nn, dtype=np.int64).reshape(-1, 3)]
-                for _, tag in gmsh.model.getEntities(2)
-                for ty, nn in zip(*gmsh.model.mesh.getElements(2, tag)[::2]) if ty == 2]
-        f = np.concatenate(tris) if tris else np.empty((0, 3), np.int64)
-        used, inv = np.unique(f, return_inverse=True)
-        np.savez(dst, vertices=coords.reshape(-1, 3)[used], faces=inv.reshape(-1, 3),
-                 info=json.dumps({"gmsh_version": gmsh.__version__}))
+        coords, f, _ = triangles(gmsh)
+        used, inv = np.unique(f, return_inverse=True)          # the nodes of triangles alone
+        np.savez(dst, vertices=coords[used], faces=inv.reshape(-1, 3))
     finally:
         gmsh.finalize()
 

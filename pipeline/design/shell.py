@@ -2,8 +2,9 @@
 
 The part as it is (walls, flanges and bends included, nothing projected), on its own
 triangulation or on a placement's graded remesh of it (:func:`graded_sag`,
-:mod:`pipeline.design.remesh`): each triangle is one S6 element (a 6-node shell triangle, quadratic), its midside nodes at the edge
-midpoints of our triangulation, so the deck's corner nodes are the part's vertices.
+:mod:`pipeline.design.remesh`): each triangle is one S6 element (a 6-node shell
+triangle, quadratic), its midside nodes at the edge midpoints of that triangulation, so
+the deck's corner nodes are its vertices.
 Thickness as for every placement (given: :func:`pipeline.design.physics.thickness_mm`), E, nu
 and density from ``[physics]``, gravity along the gripper's -z axis (the loads' frame),
 each clamp's pad fixed in all six degrees of freedom: every node within
@@ -278,20 +279,25 @@ class Shell:
                 "mesh": f"the part's triangulation ({len(self.elements)} elements)"}
 
 
-def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=None):
+def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=None, not_graded=None):
     """:meth:`Shell.sag` of one placement on its graded mesh (:mod:`pipeline.design.remesh`),
-    ``points (n, 3)`` on part ``faces (n,)``. The graded mesh only coarsens: where the part's
-    triangulation is not :data:`pipeline.design.remesh.COARSEN` times the fewest triangles a
-    graded mesh holds, where the remesh would hold more triangles than the part's own
-    triangulation, or where gmsh cannot remesh the part,
-    the sag is the part's own triangulation's (``own``, its :class:`Shell`, built here when
-    None), and ``mesh`` says why; ``graded`` is False then."""
+    ``points (n, 3)`` on part ``faces (n,)``.
+
+    The graded mesh only coarsens. The sag is the part's own triangulation's (``own``, its
+    :class:`Shell`, built here when None) where the part's triangulation is not
+    :data:`pipeline.design.remesh.COARSEN` times the fewest triangles a graded mesh holds,
+    where the remesh would hold more triangles than the part's own triangulation, where
+    gmsh cannot remesh the part, or where ``not_graded`` (why the remesh did not serve at an
+    earlier placement of the part) is given; the result's ``not_graded`` then says why
+    (None: graded), and so does ``mesh``.
+    """
     own = own or Shell(part, cfg, thickness)
-    why, count = None, int((own.element_of >= 0).sum())
-    fewest = remesh.fewest_triangles(part.vertices, part.faces, points, cfg)
-    if count < remesh.COARSEN * fewest:
-        why = f"it is not finer than needed (a graded mesh holds {fewest:.0f} triangles or more)"
-    else:
+    why, count = not_graded, int((own.element_of >= 0).sum())
+    if why is None:
+        fewest = remesh.fewest_triangles(part.vertices, part.faces, points, cfg)
+        if count < remesh.COARSEN * fewest:
+            why = f"it is not finer than needed (a graded mesh holds {fewest:.0f} triangles or more)"
+    if why is None:
         try:
             v, f, info = remesh.graded(part.vertices, part.faces, points, cfg, workdir)
         except remesh.RemeshError as e:
@@ -301,11 +307,12 @@ def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=N
                 why = f"the graded remesh held more ({len(f)} triangles)"
     if why is not None:
         r = own.sag(points, faces, gravity, workdir)
-        r.update(mesh=r["mesh"] + f", not graded: {why}", graded=False)
+        earlier = " (at an earlier placement)" if not_graded is not None else ""
+        r.update(mesh=f"{r['mesh']}, not graded: {why}{earlier}", not_graded=why)
         return r
     r = Shell(part, cfg, thickness, mesh=(v, f)).sag(points, None, gravity, workdir)
     r.update(mesh=f"a graded remesh ({len(f)} triangles of {info['h_pad_mm']:.3g} mm at the pads to "
-                  f"{info['h_mm']:.3g} mm, physics.shell_element_mm)", graded=True)
+                  f"{info['h_mm']:.3g} mm, physics.shell_element_mm)", not_graded=None)
     return r
 
 

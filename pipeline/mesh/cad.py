@@ -9,7 +9,6 @@ needs the sheet's boundary at that resolution). Each triangle keeps the tag of t
 B-rep face it lies on.
 """
 import json
-import os
 import re
 import subprocess
 import sys
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.child import run_module
 from ..core.errors import InputError
 
 CAD_SUFFIXES = (".step", ".stp", ".iges", ".igs")
@@ -71,16 +71,12 @@ def mesh(path, cfg):
     t = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="smcog-cad-") as tmp:
         out = Path(tmp) / "mesh.npz"
-        cmd = [sys.executable, "-m", "pipeline.mesh.cad", str(path), str(out), repr(h)]
-        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+            why = run_module("pipeline.mesh.cad", [path, out, repr(h)], timeout, out)
         except subprocess.TimeoutExpired:
             raise InputError(f"{path}: the CAD kernel did not finish meshing within "
                              f"mesh.cad_timeout_s = {timeout:g} s") from None
-        if proc.returncode != 0 or not out.exists():
-            lines = [ln for ln in (proc.stderr or "").splitlines() if ln.strip()]
-            why = lines[-1] if lines else f"exit status {proc.returncode}"
+        if why is not None:
             raise InputError(f"{path}: cannot read or mesh the CAD file: {why}")
         with np.load(out) as z:
             vertices, faces, surface = z["vertices"], z["faces"], z["surface"]
@@ -91,6 +87,23 @@ def mesh(path, cfg):
     info["seconds"] = time.perf_counter() - t
     info["declared_units"] = declared_units(data) if path.suffix.lower() in (".step", ".stp") else None
     return vertices.astype(np.float64), faces.astype(np.int64), surface.astype(np.int64), info
+
+
+def triangles(gmsh):
+    """The 3-node triangles of every surface of gmsh's current model: ``vertices (v, 3)``
+    (every node), ``faces (f, 3) int64`` into them and ``surface (f,) int64``, the tag of
+    each triangle's surface."""
+    tags, coords, _ = gmsh.model.mesh.getNodes()
+    index = np.full(int(tags.max()) + 1 if len(tags) else 1, -1, dtype=np.int64)
+    index[tags.astype(np.int64)] = np.arange(len(tags))
+    tris, surf = [np.empty((0, 3), np.int64)], [np.empty(0, np.int64)]
+    for _, tag in gmsh.model.getEntities(2):
+        types, _, nodes = gmsh.model.mesh.getElements(2, tag)
+        for ty, nn in zip(types, nodes):
+            if ty == 2:     # 3-node triangle
+                tris.append(index[np.asarray(nn, dtype=np.int64).reshape(-1, 3)])
+                surf.append(np.full(len(tris[-1]), tag, dtype=np.int64))
+    return coords.reshape(-1, 3), np.concatenate(tris), np.concatenate(surf)
 
 
 def _child(src, dst, h):
@@ -113,26 +126,13 @@ def _child(src, dst, h):
         if not gmsh.model.getEntities(2):
             raise ValueError("no surfaces in the CAD model")
         gmsh.model.mesh.generate(2)
-        tags, coords, _ = gmsh.model.mesh.getNodes()
-        index = np.full(int(tags.max()) + 1 if len(tags) else 1, -1, dtype=np.int64)
-        index[tags.astype(np.int64)] = np.arange(len(tags))
-        tris, surf = [], []
-        for _, tag in gmsh.model.getEntities(2):
-            types, _, nodes = gmsh.model.mesh.getElements(2, tag)
-            for ty, nn in zip(types, nodes):
-                if ty == 2:     # 3-node triangle
-                    tri = index[np.asarray(nn, dtype=np.int64).reshape(-1, 3)]
-                    tris.append(tri)
-                    surf.append(np.full(len(tri), tag, dtype=np.int64))
-        faces = np.concatenate(tris) if tris else np.empty((0, 3), np.int64)
+        vertices, faces, surface = triangles(gmsh)
         info = {"gmsh_version": gmsh.__version__,
                 "brep": {"vertices": sum(1 for e in ents if e[0] == 0),
                          "edges": sum(1 for e in ents if e[0] == 1),
                          "faces": sum(1 for e in ents if e[0] == 2),
                          "solids": sum(1 for e in ents if e[0] == 3)}}
-        np.savez(dst, vertices=coords.reshape(-1, 3), faces=faces,
-                 surface=np.concatenate(surf) if surf else np.empty(0, np.int64),
-                 info=json.dumps(info))
+        np.savez(dst, vertices=vertices, faces=faces, surface=surface, info=json.dumps(info))
     finally:
         gmsh.finalize()
 
