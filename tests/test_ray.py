@@ -21,7 +21,7 @@ from local_cluster import LocalCluster, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ["--config", str(ROOT / "configs" / "default.toml")]
-BETA = ["--set", "quality.beta=20000"]    # as the plates_run fixture
+# every run here and its local twin: a small window, no figures (test_report draws them)
 FAST = ["--set", "quality.beta=5000", "--set", "report.figures=false"]
 pytestmark = pytest.mark.ray
 # a guard against a hang, not a speed test: on two cores a run on the test cluster took 43 s
@@ -99,13 +99,14 @@ def _kill_when(title, ready=lambda: True, times=1, timeout=120):
     return killed
 
 
-def test_family_on_ray_equals_local(cluster, example_family, plates_run, tmp_path):
-    out = tmp_path / "ray"
-    proc = _run(example_family, "--out", out, *BETA, ray=cluster["address"])
+def test_family_on_ray_equals_local(cluster, example_family, tmp_path):
+    local = _run(example_family, "--out", tmp_path / "local", *FAST)
+    assert local.wait(timeout=RUN_TIMEOUT_S) == 0
+    proc = _run(example_family, "--out", tmp_path / "ray", *FAST, ray=cluster["address"])
     stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert proc.returncode == 0, stderr
     assert "2 ranges of their first side bin" in stderr     # the join was split over both nodes' CPUs
-    _same_run(plates_run, out)
+    _same_run(tmp_path / "local", tmp_path / "ray")
 
 
 def test_the_clamps_search_runs_each_n_on_the_cluster(cluster, example_family, tmp_path):

@@ -237,7 +237,10 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     plane's normal, see :func:`_polar_class`). Only sides in ``[side_lo, side_hi]`` can
     reach a cell; a pair's other two sides only the range of its bin, and the third side
     only the range of the two bins (``pair_first``, ``one_*``, ``two_*``: :func:`pair_ranges`),
-    each side's bin taken once (:func:`side_bin2`). The rows run in ``chunks`` parallel items, each keeping its own best
+    each side's bin taken once (:func:`side_bin2`). Each row ``i`` lists once its later
+    points in ``[side_lo, side_hi]`` with their squared distance and bin, and its pairs
+    walk that list in ascending ``k``: the same triples, in the same order, as a walk
+    over every later point, with the points out of range left out once per row. The rows run in ``chunks`` parallel items, each keeping its own best
     per slot (insertion into a descending list; ties: the first found), so the result
     does not depend on the thread count.
 
@@ -273,11 +276,19 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
     two = two_lo2.shape[0] == m and m > 1
     pairs = (n + 1) // 2
     for c in prange(chunks):
+        # row i's possible third points: every k > i at a distance in [side_lo, side_hi],
+        # ascending, with its squared distance and that side's bin, so each pair (i, j)
+        # walks only those (the same triples in the same order as a walk over every k)
+        near_k = np.empty(n, dtype=np.int64)
+        near_b = np.empty(n)
+        near_t = np.empty(n, dtype=np.int64)
         for t in range(c * pairs // chunks, (c + 1) * pairs // chunks):
             for side in range(2):
                 i = row_of(np.int64(t), side, np.int64(n))
                 if i < 0:
                     continue
+                near = -1          # the list, made at the first pair of row i in range
+                first_k = 0        # near_k[first_k:] are the k > j
                 for j in range(i + 1, n):
                     if sorted_x and (x[j] - x[i]) * (x[j] - x[i]) > hi2:
                         break
@@ -288,22 +299,39 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                     ta = side_bin2(a, u) - pair_first
                     if ta < 0 or ta >= m or one_lo2[ta] > one_hi2[ta]:
                         continue
+                    if near < 0:
+                        near = 0
+                        for k in range(i + 1, n):
+                            if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > hi2:
+                                break
+                            dx = x[i] - x[k]
+                            dy = y[i] - y[k]
+                            dz = z[i] - z[k]
+                            b = dx * dx + dy * dy + dz * dz
+                            if b < lo2 or b > hi2:
+                                continue
+                            near_k[near] = k
+                            near_b[near] = b
+                            near_t[near] = side_bin2(b, u) - pair_first
+                            near += 1
+                    while first_k < near and near_k[first_k] <= j:
+                        first_k += 1
                     plo2 = max(lo2, one_lo2[ta] * (1.0 - SLACK))
                     phi2 = min(hi2, one_hi2[ta] * (1.0 + SLACK))
-                    for k in range(j + 1, n):
+                    for q in range(first_k, near):
+                        k = near_k[q]
                         if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > phi2:
                             break
-                        dx = x[i] - x[k]
-                        dy = y[i] - y[k]
-                        dz = z[i] - z[k]
-                        b = dx * dx + dy * dy + dz * dz
+                        b = near_b[q]
+                        if b < plo2 or b > phi2:
+                            continue
                         dx = x[j] - x[k]
                         dy = y[j] - y[k]
                         dz = z[j] - z[k]
                         cc = dx * dx + dy * dy + dz * dz
-                        if b < plo2 or b > phi2 or cc < plo2 or cc > phi2:
+                        if cc < plo2 or cc > phi2:
                             continue
-                        tb = side_bin2(b, u) - pair_first
+                        tb = near_t[q]
                         if tb < 0 or tb >= m:
                             continue
                         if two and (cc < two_lo2[ta, tb] * (1.0 - SLACK) or cc > two_hi2[ta, tb] * (1.0 + SLACK)):
@@ -333,7 +361,7 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                         triples[c, s, r, 1] = j
                         triples[c, s, r, 2] = k
                         lowest = np.inf
-                        for q in range(at * POLAR_CODES, at * POLAR_CODES + POLAR_CODES):
-                            lowest = min(lowest, values[c, q, per_slot - 1])
+                        for w in range(at * POLAR_CODES, at * POLAR_CODES + POLAR_CODES):
+                            lowest = min(lowest, values[c, w, per_slot - 1])
                         floor[c, at] = lowest
     return values, triples, found
