@@ -101,7 +101,8 @@ def _kill_when(title, ready=lambda: True, times=1, timeout=120):
 
 def test_family_on_ray_equals_local(cluster, example_family, tmp_path):
     local = _run(example_family, "--out", tmp_path / "local", *FAST)
-    assert local.wait(timeout=RUN_TIMEOUT_S) == 0
+    _, err = local.communicate(timeout=RUN_TIMEOUT_S)
+    assert local.returncode == 0, err
     proc = _run(example_family, "--out", tmp_path / "ray", *FAST, ray=cluster["address"])
     stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
     assert proc.returncode == 0, stderr
@@ -127,7 +128,8 @@ def test_the_clamps_search_runs_each_n_on_the_cluster(cluster, example_family, t
 def test_sigkilled_join_worker_is_retried_to_the_same_matches(cluster, example_family, tmp_path):
     full = ["--set", "matches.mode=full", *FAST]
     local = _run(example_family, "--out", tmp_path / "local", *full)
-    assert local.wait(timeout=RUN_TIMEOUT_S) == 0
+    _, err = local.communicate(timeout=RUN_TIMEOUT_S)
+    assert local.returncode == 0, err
     proc = _run(example_family, "--out", tmp_path / "ray", *full, ray=cluster["address"])
     killed = _kill_when("ray::JoinRange.search")         # a range's actor, in the middle of its search
     stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
@@ -145,7 +147,8 @@ def test_nightly_on_ray_equals_local_and_a_killed_family_is_retried(cluster, tmp
     examples.write_family(broken, ["plate_hole"])
     (broken / "cracked.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n")
     local = _nightly(root, "--out", tmp_path / "local", "--quiet", *FAST)
-    assert local.wait(timeout=RUN_TIMEOUT_S) == 1
+    _, err = local.communicate(timeout=RUN_TIMEOUT_S)
+    assert local.returncode == 1, err
     proc = _nightly(root, "--out", tmp_path / "ray", "--quiet", *FAST, ray=cluster["address"])
     # the family's worker dies after the family's window is written: the retry resumes
     def window_written(out=tmp_path / "ray" / "three"):        # in the generation the run is building

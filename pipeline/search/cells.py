@@ -304,10 +304,8 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                         for k in range(i + 1, n):
                             if sorted_x and (x[k] - x[i]) * (x[k] - x[i]) > hi2:
                                 break
-                            dx = x[i] - x[k]
-                            dy = y[i] - y[k]
-                            dz = z[i] - z[k]
-                            b = dx * dx + dy * dy + dz * dz
+                            bx, by, bz = pair_squares(x, y, z, i, k)
+                            b = bx + by + bz
                             if b < lo2 or b > hi2:
                                 continue
                             near_k[near] = k
@@ -325,10 +323,8 @@ def compatible_best(points, normals, spacing, height_ratio, measure, v_hi, side_
                         b = near_b[q]
                         if b < plo2 or b > phi2:
                             continue
-                        dx = x[j] - x[k]
-                        dy = y[j] - y[k]
-                        dz = z[j] - z[k]
-                        cc = dx * dx + dy * dy + dz * dz
+                        cx, cy, cz = pair_squares(x, y, z, j, k)
+                        cc = cx + cy + cz
                         if cc < plo2 or cc > phi2:
                             continue
                         tb = near_t[q]
