@@ -4,6 +4,7 @@
     .venv/bin/python bench/bench_clamps.py families               # step3, brackets3: n = 5, 6
     .venv/bin/python bench/bench_clamps.py curve --repeat 3       # quality seconds vs band size
     .venv/bin/python bench/bench_clamps.py window --tree /tmp/old # the window alone, this tree and another
+    .venv/bin/python bench/bench_clamps.py window --clamps 3 --repeat 3 --tree /tmp/old   # n = 3, medians
     .venv/bin/python bench/bench_clamps.py frames --family blanks4  # each part's passes, own frame vs turned
     .venv/bin/python bench/bench_clamps.py planted --repeat 3     # the planted 5-clamp family, whole run
 
@@ -15,7 +16,8 @@ seconds against band size; ``window`` times the quality stage alone (find_window
 process per run, ``--limit`` seconds at most) on every shared family for n = 4 to 6 and
 reports how many grasps each part's counted range held, for this tree and, with
 ``--tree``, another checkout (e.g. a ``git worktree`` of an earlier commit) in the same
-session; ``frames`` times, per part and in one process, the maximum and the top pass at
+session (``--repeat``: the trees alternate which runs first; medians, and whether every
+run kept the same grasps and values; ``--config``: e.g. the paper config); ``frames`` times, per part and in one process, the maximum and the top pass at
 the family's ``v_hi`` in the part's own frame (``max_pass``, ``top_pass``) and in its
 principal frame (``frame_max``, ``frame_top``, whether or not the part is flat), with the
 part's thickness, and checks the two give the same values; ``planted`` runs the planted
@@ -206,24 +208,31 @@ WINDOW_FAMILIES = {"step3": "parts/step3", "brackets3": "parts/brackets3", "blan
                    "doors4": "parts/doors4", "openamr": "real/openamr"}
 
 
-def window_one(folder, n):
-    """In this process: the bands of ``folder`` (default config, ``n`` clamps), then the
-    window; prints one JSON line (seconds, counted grasps and candidates per part)."""
+def window_one(folder, n, config_path=None):
+    """In this process: the bands of ``folder`` (``config_path``, default the default config;
+    ``n`` clamps), then the window; prints one JSON line (seconds, counted grasps,
+    candidates and a digest of the kept grasps and values per part)."""
+    import hashlib
+
     from pipeline.core import config
     from pipeline.mesh import boundary, parts
     from pipeline.search import quality
 
-    cfg = config.load(None, [f"candidates.clamps={n}"])
+    cfg = config.load(config_path, [f"candidates.clamps={n}"])
     with tempfile.TemporaryDirectory() as tmp:
         loaded = [parts.load(f, cfg, Path(tmp)) for f in parts.discover(Path(folder))]
     bands = {p.name: boundary.band(p, cfg["boundary"]["layers"]) for p in loaded}
     t = time.perf_counter()
     qualities, window = quality.find_window(bands, cfg, np.random.default_rng(cfg["quality"]["seed"]),
                                             log=lambda m: None)
-    print(json.dumps({"seconds": time.perf_counter() - t,
+    seconds = time.perf_counter() - t
+    print(json.dumps({"seconds": seconds,
                       "counted": {w.name: int(w.hist.sum(dtype=np.int64)) for w in qualities},
                       "candidates": {w.name: int(quality.in_window(w.values, window, w.name).sum())
                                      for w in qualities},
+                      "digest": {w.name: hashlib.sha256(np.ascontiguousarray(w.subsets).tobytes()
+                                                        + np.ascontiguousarray(w.values).tobytes()).hexdigest()[:16]
+                                 for w in qualities},
                       "q_min": window.q_min, "q_max": window.q_max}))
 
 
@@ -242,29 +251,46 @@ def window_one_warm(folder, n):
                         log=lambda m: None)
 
 
-def window(limit, trees, names, clamps):
+def window(limit, trees, names, clamps, repeat=1, config_path=None):
     """:func:`window_one` per family, n and tree, each in a fresh process (numba's cache
-    warm: every tree compiles once first, on a small family)."""
+    warm: every tree compiles once first, on a small family), ``repeat`` times, the trees
+    alternating which goes first; the median seconds per tree, and whether every tree
+    kept the same grasps and values (digests)."""
     out = {}
+    envs = {tree: {"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(Path.home())} for tree in trees}
+    cmd = [str(ROOT / ".venv/bin/python"), str(ROOT / "bench/bench_clamps.py"), "_window_one"]
+    conf = ["--config", str(Path(config_path).resolve())] if config_path else []
     for tree in trees:
-        env = {"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(Path.home())}
-        cmd = [str(ROOT / ".venv/bin/python"), str(ROOT / "bench/bench_clamps.py"), "_window_one"]
         for n in clamps:   # warm numba's cache of this tree
-            subprocess.run(cmd + [str(SHARED / "parts/step3"), str(n), "--beta-warm"], cwd=tree, env=env,
+            subprocess.run(cmd + [str(SHARED / "parts/step3"), str(n), "--beta-warm"], cwd=tree, env=envs[tree],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        for fam in names:
-            for n in clamps:
-                label = f"{fam} n={n} tree={tree}"
-                try:
-                    r = subprocess.run(cmd + [str(SHARED / WINDOW_FAMILIES[fam]), str(n)], cwd=tree, env=env,
-                                       capture_output=True, text=True, timeout=limit)
-                    res = json.loads(r.stdout.strip().splitlines()[-1])
-                    print(f"window: {label}: {res['seconds']:.1f} s; counted "
-                          + ", ".join(f"{k} {v:,}" for k, v in res["counted"].items()), flush=True)
-                except subprocess.TimeoutExpired:
-                    res = {"timed_out": limit}
-                    print(f"window: {label}: stopped after {limit:.0f} s", flush=True)
+    for fam in names:
+        for n in clamps:
+            runs = {tree: [] for tree in trees}
+            for rep in range(repeat):
+                for tree in (trees if rep % 2 == 0 else trees[::-1]):
+                    label = f"{fam} n={n} tree={tree}"
+                    try:
+                        r = subprocess.run(cmd + [str(SHARED / WINDOW_FAMILIES[fam]), str(n)] + conf, cwd=tree,
+                                           env=envs[tree], capture_output=True, text=True, timeout=limit)
+                        res = json.loads(r.stdout.strip().splitlines()[-1])
+                        print(f"window: {label}: {res['seconds']:.1f} s; counted "
+                              + ", ".join(f"{k} {v:,}" for k, v in res["counted"].items()), flush=True)
+                    except subprocess.TimeoutExpired:
+                        res = {"timed_out": limit}
+                        print(f"window: {label}: stopped after {limit:.0f} s", flush=True)
+                    runs[tree].append(res)
+            digests = {json.dumps(r.get("digest"), sort_keys=True) for rs in runs.values() for r in rs}
+            for tree, rs in runs.items():
+                secs = [r["seconds"] for r in rs if "seconds" in r]
+                res = dict(rs[-1], runs=[r.get("seconds") for r in rs],
+                           median=statistics.median(secs) if len(secs) == len(rs) else None)
                 out[f"window {fam} n={n} {Path(tree).name or tree}"] = res
+                if res["median"] is not None:
+                    print(f"window: {fam} n={n} tree={tree}: median {res['median']:.2f} s of {len(secs)}", flush=True)
+            if len(trees) > 1:
+                print(f"window: {fam} n={n}: " + ("the same grasps and values in every run" if len(digests) == 1
+                                                  else "DIFFERENT grasps or values between runs"), flush=True)
     return out
 
 
@@ -329,12 +355,13 @@ def main(argv=None):
         folder, n = sys.argv[2], int(sys.argv[3])
         if "--beta-warm" in sys.argv:
             return window_one_warm(folder, n)
-        return window_one(folder, n)
+        return window_one(folder, n, sys.argv[sys.argv.index("--config") + 1] if "--config" in sys.argv else None)
     ap = argparse.ArgumentParser()
     ap.add_argument("what", choices=("doors4", "families", "curve", "window", "frames", "planted"))
     ap.add_argument("--tree", action="append", default=[], help="window: also time this checkout")
     ap.add_argument("--other-trees-only", action="store_true", help="window: time only the --tree checkouts")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--config", help="window: this config file (default: the default config)")
     ap.add_argument("--pitch", type=float, default=10.0, help="planted: the plates' grid pitch (mm)")
     ap.add_argument("--turned", action="store_true", help="planted: each plate moved rigidly")
     ap.add_argument("--beta", type=int, default=200000, help="curve: beta per part")
@@ -348,7 +375,7 @@ def main(argv=None):
                                                                 a.clamps or (3, 4, 5, 6)),
            "curve": lambda: curve(a.repeat, a.beta),
            "window": lambda: window(a.limit, ([] if a.other_trees_only else [ROOT]) + [Path(t).resolve() for t in a.tree],
-                                    a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6)),
+                                    a.family or tuple(WINDOW_FAMILIES), a.clamps or (4, 5, 6), a.repeat, a.config),
            "planted": lambda: planted(a.repeat, a.limit, a.pitch, a.turned),
            "frames": lambda: frames(a.family or ("blanks4", "doors4", "step3", "brackets3"), a.clamps or (4,),
                                     a.repeat, a.limit)}[a.what]()

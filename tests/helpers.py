@@ -20,6 +20,21 @@ from pipeline.search import features
 from pipeline.search.candidates import feature_columns
 
 
+def every_triple(points, spacing, height, measure):
+    """Every valid triple of ``points`` by numpy: indices (c, 3), lexicographic, and
+    their measure (``"paper"`` or ``"trace"``)."""
+    idx = np.array(list(itertools.combinations(range(len(points)), 3)))
+    p = points[idx]
+    d = np.stack([p[:, 0] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=1) ** 2
+    a, b, c = d.sum(axis=2).T
+    a16 = 2 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
+    lmax = np.maximum(a, np.maximum(b, c))
+    ok = (np.minimum(a, np.minimum(b, c)) >= spacing ** 2) & (a16 >= 4 * height ** 2 * lmax ** 2)
+    var = d.sum(axis=1) / 9
+    v = var.sum(axis=1) if measure == "trace" else np.linalg.norm(var, axis=1)
+    return idx[ok], v[ok]
+
+
 def rotation(rng):
     """A random proper rotation (3, 3)."""
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))

@@ -169,6 +169,25 @@ def test_kernel_passes_agree_with_numpy_on_every_subset(measure, shape):
         assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
 
 
+@pytest.mark.parametrize("measure", [0, 1], ids=["paper", "trace"])
+def test_the_fill_writes_a_thin_shell_far_below_the_top_in_lexicographic_order(measure):
+    """The last contact comes from the k-d tree's leaves, in its order; the fill still
+    writes exactly the subsets of the range, rows in (i_0, ..., i_{n-1}) order."""
+    pts = _outline(np.random.default_rng(4), 44)
+    for nc in (4, 5):
+        v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
+        lo, hi = np.quantile(v, 0.4), np.quantile(v, 0.402)
+        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 16)
+        inside = (v >= lo) & (v <= hi)
+        assert np.array_equal(hist.sum(axis=1), np.bincount(idx[inside, 0], minlength=len(pts)))
+        cap = hist.sum(axis=1, dtype=np.int64)
+        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 16, 0,
+                                                np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
+        assert inside.sum() > 100 and np.array_equal(counts, cap)
+        assert np.array_equal(got, idx[inside]), nc
+        np.testing.assert_allclose(values, v[inside], rtol=1e-12)
+
+
 def test_the_fill_reports_its_rows_and_writes_the_same_in_any_chunks():
     """The n >= 4 fill (a tie fallback's: a minute on openamr's Wheel bracket) reports rows
     done as it goes, up to every row, and its chunks do not change what it writes."""

@@ -1,6 +1,5 @@
 """The exact window (eqs. 6-8) against a numpy count over every triple."""
 import time
-from itertools import combinations
 
 import numpy as np
 import pytest
@@ -8,18 +7,7 @@ import pytest
 from pipeline.core import config
 from pipeline.search import quality
 
-
-def _all_values(points, spacing, height, measure):
-    idx = np.array(list(combinations(range(len(points)), 3)))
-    p = points[idx]
-    d = np.stack([p[:, 0] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=1) ** 2
-    a, b, c = d.sum(axis=2).T
-    a16 = 2 * (a * b + b * c + c * a) - (a * a + b * b + c * c)
-    lmax = np.maximum(a, np.maximum(b, c))
-    ok = (np.minimum(a, np.minimum(b, c)) >= spacing ** 2) & (a16 >= 4 * height ** 2 * lmax ** 2)
-    var = d.sum(axis=1) / 9
-    v = var.sum(axis=1) if measure == "trace" else np.linalg.norm(var, axis=1)
-    return v[ok]
+from helpers import every_triple
 
 
 @pytest.mark.parametrize("measure", ["paper", "trace"])
@@ -34,7 +22,7 @@ def test_window_is_exact(measure):
                              "candidates.min_clamp_spacing=20", "candidates.min_height_ratio=0.05",
                              "quality.sample_size=20000"])
     windows, window = quality.find_window(bands, cfg, np.random.default_rng(0), log=lambda m: None)
-    values = {w.name: _all_values(w.points, 20, 0.05, measure) for w in windows}
+    values = {w.name: every_triple(w.points, 20, 0.05, measure)[1] for w in windows}
     v_max = max(v.max() for v in values.values())
     v_hi = min(v.max() for v in values.values())
     assert window.v_max == pytest.approx(v_max, rel=1e-12)

@@ -1,8 +1,9 @@
 """The pieces every enumeration kernel shares (:mod:`pipeline.search.triples`,
 :mod:`pipeline.search.subsets`, :mod:`pipeline.search.cells`): the measure and validity of
-one triple, the squared coordinate differences of a pair, the bounding boxes of sorted
-points that the branch and bound prunes with, and the pairing of rows that balances the
-parallel loops and the chunks a pass's driver runs them in (reporting its progress).
+one triple, the squared coordinate differences of a pair, the bounding boxes that the
+branch and bound prunes with (of sorted points, and of a k-d tree's nodes), and the
+pairing of rows that balances the parallel loops and the chunks a pass's driver runs them
+in (reporting its progress).
 
 A triple is *valid* when all three contact spacings are ``>= spacing`` and it is not
 near-collinear: the height onto its longest side is ``>= height_ratio`` times that side.
@@ -102,14 +103,103 @@ def block_boxes(x, y, z):
     lo = np.full((nb, 3), np.inf)
     hi = np.full((nb, 3), -np.inf)
     for k in range(n):
-        b = k // BLOCK
-        lo[b, 0] = min(lo[b, 0], x[k])
-        lo[b, 1] = min(lo[b, 1], y[k])
-        lo[b, 2] = min(lo[b, 2], z[k])
-        hi[b, 0] = max(hi[b, 0], x[k])
-        hi[b, 1] = max(hi[b, 1], y[k])
-        hi[b, 2] = max(hi[b, 2], z[k])
+        _grow(lo, hi, k // BLOCK, x, y, z, k)
     return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _grow(lo, hi, r, x, y, z, k):
+    """Grow box ``lo[r], hi[r]`` to hold point ``k``."""
+    lo[r, 0] = min(lo[r, 0], x[k])
+    lo[r, 1] = min(lo[r, 1], y[k])
+    lo[r, 2] = min(lo[r, 2], z[k])
+    hi[r, 0] = max(hi[r, 0], x[k])
+    hi[r, 1] = max(hi[r, 1], y[k])
+    hi[r, 2] = max(hi[r, 2], z[k])
+
+
+LEAF = 8        # most points in a leaf of :func:`kd_boxes`
+STACK = 128     # depth of a walk down :func:`kd_boxes` (its depth is about log2(n / LEAF))
+
+
+@njit(cache=True)
+def kd_boxes(x, y, z):
+    """A k-d tree of the points: nested bounding boxes, each point in one leaf.
+
+    Node 0 is the root; a node of more than :data:`LEAF` points is split at the median of
+    its longest extent into children ``child[r]`` and ``child[r] + 1`` (``-1`` at a leaf).
+    Unlike the blocks of consecutive sorted points, whose boxes are slabs across the
+    part, the leaves are small in every direction, so a bound over a box is tight.
+
+    Returns
+    -------
+    perm : (n,) int64
+        Point indices, each node's points at ``perm[start[r]:end[r]]``.
+    start, end, child : (m,) int64
+    kmax : (m,) int64
+        The largest point index in node ``r`` (a walk over k > j skips nodes with
+        ``kmax <= j``).
+    lo, hi : (m, 3) float64
+        Node ``r``'s bounding box.
+    """
+    n = x.shape[0]
+    m_cap = 4 * (n // LEAF + 1)
+    perm = np.arange(n)
+    start = np.zeros(m_cap, np.int64)
+    end = np.zeros(m_cap, np.int64)
+    child = np.full(m_cap, -1, np.int64)
+    kmax = np.full(m_cap, -1, np.int64)
+    lo = np.full((m_cap, 3), np.inf)
+    hi = np.full((m_cap, 3), -np.inf)
+    end[0] = n
+    m = 1
+    todo = np.empty(m_cap, np.int64)
+    todo[0] = 0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        r = todo[sp]
+        for q in range(start[r], end[r]):
+            _grow(lo, hi, r, x, y, z, perm[q])
+            kmax[r] = max(kmax[r], perm[q])
+        if end[r] - start[r] <= LEAF:
+            continue
+        axis = 0
+        if hi[r, 1] - lo[r, 1] > hi[r, axis] - lo[r, axis]:
+            axis = 1
+        if hi[r, 2] - lo[r, 2] > hi[r, axis] - lo[r, axis]:
+            axis = 2
+        seg = perm[start[r]:end[r]]
+        coord = x[seg] if axis == 0 else (y[seg] if axis == 1 else z[seg])
+        perm[start[r]:end[r]] = seg[np.argsort(coord, kind="mergesort")]
+        mid = (start[r] + end[r]) // 2
+        child[r] = m
+        start[m], end[m] = start[r], mid
+        start[m + 1], end[m + 1] = mid, end[r]
+        todo[sp] = m
+        todo[sp + 1] = m + 1
+        sp += 2
+        m += 2
+    return perm, start[:m], end[:m], child[:m], kmax[:m], lo[:m], hi[:m]
+
+
+@njit(cache=True, inline="always")
+def open_node(tree, r, j, stack, sp, ks, m):
+    """One step of a walk down ``tree`` (:func:`kd_boxes`) over the points k > j, at a node
+    ``r`` its caller's bound kept: push its children onto ``stack[:sp]``, or at a leaf
+    append its points k > j to ``ks[:m]``. Returns the new ``sp, m``."""
+    perm, start, end, child = tree[0], tree[1], tree[2], tree[3]
+    c = child[r]
+    if c >= 0:
+        stack[sp] = c + 1
+        stack[sp + 1] = c
+        return sp + 2, m
+    for q in range(start[r], end[r]):
+        k = perm[q]
+        if k > j:
+            ks[m] = k
+            m += 1
+    return sp, m
 
 
 @njit(cache=True, inline="always")

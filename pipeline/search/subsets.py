@@ -45,7 +45,8 @@ triple decides).
 import numpy as np
 from numba import njit, prange
 
-from .measure import BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, row_chunks, row_of, suffix_boxes
+from .measure import (BLOCK, FASTMATH, SLACK, STACK, block_boxes, is_sorted, kd_boxes, open_node, row_chunks,
+                      row_of, suffix_boxes)
 
 MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
 FRAME_EXTRA = 1 / 64  # frame_top keeps this fraction more than asked (64 at least): the float
@@ -169,8 +170,31 @@ def _non_collinear(d2, nc, height2):
     return False
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _last_contacts(P, mu, level, nc, tree, j, measure, low, top, stack, ks):
+    """Write into ``ks`` every point k > j in a leaf of ``tree``
+    (:func:`pipeline.search.measure.kd_boxes`) whose box may complete the prefix of
+    ``level = nc - 1`` contacts to a measure in ``[low, top]``; returns how many (in the
+    tree's order). With one contact left the trace is ``P_l + P_l / l + l |u - mu|^2``
+    over ``n^2``: the range is a thin shell about the prefix's mean, which the blocks'
+    boxes, slabs across the part, all cross, and the small leaves mostly do not."""
+    kmax, tlo, thi = tree[4], tree[5], tree[6]
+    m = 0
+    stack[0] = 0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        r = stack[sp]
+        if kmax[r] <= j:
+            continue
+        ub, lb = _bounds(P, mu, level, nc, tlo[r], thi[r], 0, tlo[r], thi[r], tlo[r], thi[r], measure)
+        if ub >= low and lb <= top:
+            sp, m = open_node(tree, r, j, stack, sp, ks, m)
+    return m
+
+
 @njit(cache=True, fastmath=FASTMATH)
-def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, top, reach2, mode,
+def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, cut, top, reach2, mode,
           v_lo, scale, nbins, bin_lo, hist, subsets, values, w, end, shared):
     """Every valid subset with first contact ``i`` and measure in ``[cut, top]``, by mode:
     ``MODE_MAX`` returns the largest measure (``cut`` rises with it); ``MODE_COUNT`` adds
@@ -179,7 +203,12 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
     keeps the ``end`` largest measures ``>= v_lo`` in the min-heap ``values[:w]`` (their
     subsets in ``subsets[:w]``) and returns its size: once it is full, ``cut`` rises to its minimum, and to ``shared[0]``,
     a cut any other row may raise (every row's heap minimum is at most the part's
-    ``end``-th largest measure, so pruning below it loses none of them)."""
+    ``end``-th largest measure, so pruning below it loses none of them).
+
+    The last contact is taken from the leaves of ``tree`` that may complete the prefix
+    (:func:`_last_contacts`), the others in blocks of consecutive sorted points; the
+    fill writes each prefix's completions in ascending order, so rows come out
+    lexicographic."""
     n = x.shape[0]
     nb = blo.shape[0]
     idx = np.empty(nc, dtype=np.int64)
@@ -193,6 +222,11 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
     rlo = np.empty(3)
     rhi = np.empty(3)
     inv = 1.0 / (nc * nc)
+    stack = np.empty(STACK, np.int64)
+    ks = np.empty(n, np.int64)          # the last contacts of the current prefix
+    nks = 0
+    w0 = w                              # the fill's first row of the current prefix
+    last = nc - 1
     best = cut
     idx[0] = i
     P[1, 0] = 0.0
@@ -208,18 +242,25 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
     while level >= 1:
         if mode == MODE_FILL and w >= end:
             break
-        j = cur[level]
         rest = nc - 1 - level               # contacts still to place after this one
-        if j > n - 1 - rest:
-            level -= 1
-            continue
-        if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
-            level -= 1
-            continue
         if mode == MODE_TOP and shared[0] > best:
             best = shared[0]
+        if level == last:
+            if cur[level] >= nks:
+                level -= 1
+                continue
+            j = ks[cur[level]]
+            cur[level] += 1
+        else:
+            j = cur[level]
+            if j > n - 1 - rest:
+                level -= 1
+                continue
+            if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
+                level -= 1
+                continue
         low = best * (1.0 - SLACK) if rising else cut
-        if j % BLOCK == 0 or j == first[level]:
+        if level < last and (j % BLOCK == 0 or j == first[level]):
             # the block of j: a next contact in its box, the rest after j
             b = j // BLOCK
             b_end = min(n, (b + 1) * BLOCK)
@@ -232,7 +273,8 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
             if ub < low or lb > top:
                 cur[level] = b_end
                 continue
-        cur[level] = j + 1
+        if level < last:
+            cur[level] = j + 1
         # contact j against the prefix: spacing, pair sums
         ok = True
         ax = 0.0
@@ -289,9 +331,15 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
             if mode == MODE_COUNT:
                 hist[i, bb] += 1
             elif bb >= bin_lo:
+                p = w                       # in ascending last contact within the prefix
+                while p > w0 and subsets[p - 1, last] > j:
+                    for m in range(nc):
+                        subsets[p, m] = subsets[p - 1, m]
+                    values[p] = values[p - 1]
+                    p -= 1
                 for m in range(nc):
-                    subsets[w, m] = idx[m]
-                values[w] = v
+                    subsets[p, m] = idx[m]
+                values[p] = v
                 w += 1
                 if w >= end:
                     break
@@ -304,6 +352,10 @@ def _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing2, height2, measure, cut, t
         level = l1
         cur[level] = j + 1
         first[level] = j + 1
+        if level == last:
+            nks = _last_contacts(P, mu, level, nc, tree, j, measure, low, top, stack, ks)
+            cur[level] = 0
+            w0 = w
     if rising:
         return best, w
     return 0.0, w
@@ -316,7 +368,7 @@ def _columns(points):
     z = np.ascontiguousarray(points[:, 2])
     slo, shi = suffix_boxes(x, y, z)
     blo, bhi = block_boxes(x, y, z)
-    return x, y, z, slo, shi, blo, bhi
+    return x, y, z, slo, shi, blo, bhi, kd_boxes(x, y, z)
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -324,7 +376,7 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
     """Largest measure of a valid ``nc``-subset (``-1.0`` when none); ``seed`` is a value no
     larger than the answer (a valid subset's measure, or -1)."""
     n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi = _columns(points)
+    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
     row_max = np.full(max(n, 1), -1.0)
     none2 = np.zeros((1, 1), dtype=np.uint32)
     sub = np.zeros((1, nc), dtype=np.int32)
@@ -334,7 +386,7 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0:
                 continue
-            best, _ = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+            best, _ = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
                             measure, seed, np.inf, np.inf, MODE_MAX, 0.0, 1.0, 1, 0, none2, sub, val, 0, 0, val)
             row_max[i] = best
     return row_max.max()
@@ -390,7 +442,7 @@ def _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1):
     in ``[cut, v_hi]`` and their subsets, rows ``2 (t - t0) + side`` of ``heaps`` and
     ``subs`` (``sizes``: how many)."""
     n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi = _columns(points)
+    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
     top = v_hi * (1.0 + SLACK)
     reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
     heaps = np.empty((2 * (t1 - t0), k))
@@ -404,7 +456,7 @@ def _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1):
             if i < 0:
                 continue
             r = 2 * (t - t0) + side
-            _, w = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+            _, w = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
                          measure, cut, top, reach2, MODE_TOP, cut, 1.0, 1, 0, hist, subs[r], heaps[r], 0, k,
                          shared)
             sizes[r] = w
@@ -430,7 +482,7 @@ def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
 def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
     n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi = _columns(points)
+    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
     top = v_hi * (1.0 + SLACK)
     reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
     scale = nbins / (v_hi - v_lo)
@@ -441,7 +493,7 @@ def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbin
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0:
                 continue
-            _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio, measure,
+            _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio, measure,
                   v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0, val)
 
 
@@ -477,7 +529,7 @@ def _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bi
     """:func:`fill_pass` on the row pairs ``t0..t1-1``, into ``subsets``, ``values`` and
     ``counts``."""
     n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi = _columns(points)
+    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
     scale = nbins / (v_hi - v_lo)
     v_cut = v_lo + bin_lo / scale
     cut = v_cut * (1.0 - SLACK) - 1e-300
@@ -489,7 +541,7 @@ def _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bi
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0 or offsets[i] == offsets[i + 1]:
                 continue
-            _, w = _walk(x, y, z, slo, shi, blo, bhi, i, nc, spacing * spacing, height_ratio * height_ratio,
+            _, w = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
                          measure, cut, top, reach2, MODE_FILL, v_lo, scale, nbins, bin_lo, hist, subsets,
                          values, offsets[i], offsets[i + 1], values)
             counts[i] = w - offsets[i]

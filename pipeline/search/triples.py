@@ -12,7 +12,12 @@ third contact ``k`` once ``i, j`` are fixed):
    allocate before it runs.
 3. :func:`fill_pass` writes the triples whose bin is ``>= bin_lo`` (the top of the
    counted range) and whose value is ``<= v_hi`` into each row's own slice (count,
-   prefix-sum, fill).
+   prefix-sum, fill), in (i, j, k) order.
+
+The maximum tries third contacts in blocks of consecutive sorted points. The count and
+the fill walk a k-d tree for them (:func:`_third_contacts`): a range far below the
+part's maximum (openamr's Center bracket: the window at 1/11 of its maximum) is a thin
+shell of large triangles, and the blocks' boxes, slabs across the part, all cross it.
 
 :func:`sample_pass` measures given triples (the sampled histogram, the pruning seeds).
 The measure and validity of a triple, and the boxes the bounds use, are
@@ -21,8 +26,9 @@ The measure and validity of a triple, and the boxes the bounds use, are
 import numpy as np
 from numba import njit, prange
 
-from .measure import (BLOCK, FASTMATH, SLACK, block_boxes, is_sorted, pair_squares, row_chunks, row_of,
-                      suffix_boxes, triple_measure)
+from .measure import (BLOCK, FASTMATH, SLACK, STACK, block_boxes, is_sorted, kd_boxes, open_node, pair_squares,
+                      row_chunks, row_of, suffix_boxes, triple_measure)
+
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -78,6 +84,25 @@ def _outside(x, y, z, i, j, lo, hi, r, measure, cut, top):
     """Every triple (i, j, k) with k in box ``lo[r], hi[r]`` is below ``cut`` or above ``top``."""
     return (_pair_bound(x, y, z, i, j, lo, hi, r, measure) < cut
             or _pair_lower(x, y, z, i, j, lo, hi, r, measure) > top)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _third_contacts(x, y, z, i, j, tree, measure, cut, top, stack, ks):
+    """Write into ``ks`` every k > j in a leaf of ``tree`` (:func:`pipeline.search.measure.kd_boxes`)
+    whose box may hold a triple (i, j, k) in ``[cut, top]``; returns how many (in the
+    tree's order, not ascending). The measure's bounds over a box are exact per axis, and
+    a small box is a tight bound: the window's triples of a pair lie on a thin shell about
+    its midpoint (the trace is (1.5 |ij|^2 + 2 |km|^2) / 9), which crosses few leaves."""
+    kmax, tlo, thi = tree[4], tree[5], tree[6]
+    m = 0
+    stack[0] = 0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        r = stack[sp]
+        if kmax[r] > j and not _outside(x, y, z, i, j, tlo, thi, r, measure, cut, top):
+            sp, m = open_node(tree, r, j, stack, sp, ks, m)
+    return m
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -152,21 +177,21 @@ def histogram_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, pr
     """
     n = points.shape[0]
     hist = np.zeros((n, nbins), dtype=np.uint32)
+    tree = kd_boxes(*(np.ascontiguousarray(points[:, c]) for c in range(3)))
     for t0, t1 in row_chunks(n, chunks, progress):
-        _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
+        _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1, tree)
     return hist
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
-def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
-    """:func:`histogram_pass` on row pairs ``t0 <= t < t1`` (rows t and n-1-t), into ``hist``."""
+def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1, tree):
+    """:func:`histogram_pass` on row pairs ``t0 <= t < t1`` (rows t and n-1-t), into ``hist``;
+    ``tree``: :func:`pipeline.search.measure.kd_boxes` of the points."""
     n = points.shape[0]
     x = np.ascontiguousarray(points[:, 0])
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = suffix_boxes(x, y, z)
-    blo, bhi = block_boxes(x, y, z)
-    nb = blo.shape[0]
     scale = nbins / (v_hi - v_lo)
     cut = v_lo * (1.0 - SLACK)
     spacing2 = spacing * spacing
@@ -176,6 +201,8 @@ def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, h
     top = v_hi * (1.0 + SLACK)
     reach2 = 6.0 * top if is_sorted(x) else np.inf
     for t in prange(t0, t1):
+        stack = np.empty(STACK, np.int64)
+        ks = np.empty(n, np.int64)
         for side in range(2):
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0:
@@ -188,18 +215,12 @@ def _histogram_rows(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, h
                     continue
                 if _outside(x, y, z, i, j, lo, hi, j, measure, cut, top):
                     continue
-                for kb in range((j + 1) // BLOCK, nb):
-                    k0 = max(j + 1, kb * BLOCK)
-                    if (x[k0] - x[i]) * (x[k0] - x[i]) > reach2:
-                        break
-                    if _outside(x, y, z, i, j, blo, bhi, kb, measure, cut, top):
+                for q in range(_third_contacts(x, y, z, i, j, tree, measure, cut, top, stack, ks)):
+                    v = triple_measure(x, y, z, ax, ay, az, i, j, ks[q], spacing2, height2, measure)
+                    if v < v_lo or v > v_hi:
                         continue
-                    for k in range(k0, min(n, kb * BLOCK + BLOCK)):
-                        v = triple_measure(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                        if v < v_lo or v > v_hi:
-                            continue
-                        b = min(np.int64((v - v_lo) * scale), nbins - 1)
-                        hist[i, b] += 1
+                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                    hist[i, b] += 1
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -224,8 +245,7 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
     y = np.ascontiguousarray(points[:, 1])
     z = np.ascontiguousarray(points[:, 2])
     lo, hi = suffix_boxes(x, y, z)
-    blo, bhi = block_boxes(x, y, z)
-    nb = blo.shape[0]
+    tree = kd_boxes(x, y, z)
     total = offsets[n]
     triples = np.empty((total, 3), dtype=np.int32)
     values = np.empty(total, dtype=np.float64)
@@ -240,6 +260,8 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
     top = v_hi * (1.0 + SLACK)
     reach2 = 6.0 * top if is_sorted(x) else np.inf
     for t in prange((n + 1) // 2):
+        stack = np.empty(STACK, np.int64)
+        ks = np.empty(n, np.int64)
         for side in range(2):
             i = row_of(np.int64(t), side, np.int64(n))
             if i < 0:
@@ -258,28 +280,27 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                     continue
                 if _outside(x, y, z, i, j, lo, hi, j, measure, cut, top):
                     continue
-                for kb in range((j + 1) // BLOCK, nb):
-                    k0 = max(j + 1, kb * BLOCK)
-                    if (x[k0] - x[i]) * (x[k0] - x[i]) > reach2:
-                        break
-                    if w >= end:
-                        break
-                    if _outside(x, y, z, i, j, blo, bhi, kb, measure, cut, top):
+                w0 = w
+                for q in range(_third_contacts(x, y, z, i, j, tree, measure, cut, top, stack, ks)):
+                    k = ks[q]
+                    v = triple_measure(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
+                    if v < v_lo or v > v_hi:
                         continue
-                    for k in range(k0, min(n, kb * BLOCK + BLOCK)):
-                        v = triple_measure(x, y, z, ax, ay, az, i, j, k, spacing2, height2, measure)
-                        if v < v_lo or v > v_hi:
-                            continue
-                        b = min(np.int64((v - v_lo) * scale), nbins - 1)
-                        if b < bin_lo:
-                            continue
-                        triples[w, 0] = i
-                        triples[w, 1] = j
-                        triples[w, 2] = k
-                        values[w] = v
-                        w += 1
-                        if w >= end:
-                            break
+                    b = min(np.int64((v - v_lo) * scale), nbins - 1)
+                    if b < bin_lo or w >= end:
+                        continue
+                    # in ascending k (the tree gives them in its order): each row's
+                    # triples come out in (j, k) order, whatever the walk
+                    p = w
+                    while p > w0 and triples[p - 1, 2] > k:
+                        triples[p] = triples[p - 1]
+                        values[p] = values[p - 1]
+                        p -= 1
+                    triples[p, 0] = i
+                    triples[p, 1] = j
+                    triples[p, 2] = k
+                    values[p] = v
+                    w += 1
             counts[i] = w - offsets[i]
     return triples, values, counts
 
