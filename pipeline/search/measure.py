@@ -203,6 +203,22 @@ def open_node(tree, r, j, stack, sp, ks, m):
 
 
 @njit(cache=True, inline="always")
+def sorted_slot(rows, values, first, w, key):
+    """Free a row for a new one whose last column is ``key`` among ``rows[first:w]``
+    (ascending in their last column) by moving the larger ones, and their ``values``,
+    up one; returns the row to write. A walk in the tree's order writes each prefix's
+    completions in ascending order this way."""
+    last = rows.shape[1] - 1
+    p = w
+    while p > first and rows[p - 1, last] > key:
+        for m in range(last + 1):
+            rows[p, m] = rows[p - 1, m]
+        values[p] = values[p - 1]
+        p -= 1
+    return p
+
+
+@njit(cache=True, inline="always")
 def row_of(t, side, n):
     if side == 0:
         return t

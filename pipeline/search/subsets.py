@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit, prange
 
 from .measure import (BLOCK, FASTMATH, SLACK, STACK, block_boxes, is_sorted, kd_boxes, open_node, row_chunks,
-                      row_of, suffix_boxes)
+                      row_of, sorted_slot, suffix_boxes)
 
 MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
 FRAME_EXTRA = 1 / 64  # frame_top keeps this fraction more than asked (64 at least): the float
@@ -331,12 +331,7 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
             if mode == MODE_COUNT:
                 hist[i, bb] += 1
             elif bb >= bin_lo:
-                p = w                       # in ascending last contact within the prefix
-                while p > w0 and subsets[p - 1, last] > j:
-                    for m in range(nc):
-                        subsets[p, m] = subsets[p - 1, m]
-                    values[p] = values[p - 1]
-                    p -= 1
+                p = sorted_slot(subsets, values, w0, w, j)   # ascending last contact in the prefix
                 for m in range(nc):
                     subsets[p, m] = idx[m]
                 values[p] = v

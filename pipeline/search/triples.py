@@ -27,8 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from .measure import (BLOCK, FASTMATH, SLACK, STACK, block_boxes, is_sorted, kd_boxes, open_node, pair_squares,
-                      row_chunks, row_of, suffix_boxes, triple_measure)
-
+                      row_chunks, row_of, sorted_slot, suffix_boxes, triple_measure)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -291,11 +290,7 @@ def fill_pass(points, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo,
                         continue
                     # in ascending k (the tree gives them in its order): each row's
                     # triples come out in (j, k) order, whatever the walk
-                    p = w
-                    while p > w0 and triples[p - 1, 2] > k:
-                        triples[p] = triples[p - 1]
-                        values[p] = values[p - 1]
-                        p -= 1
+                    p = sorted_slot(triples, values, w0, w, k)
                     triples[p, 0] = i
                     triples[p, 1] = j
                     triples[p, 2] = k
