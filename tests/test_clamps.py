@@ -3,6 +3,7 @@ the features' invariance, the join against an all-relabellings brute force, and 
 planted 4-corner and 5-corner families through the whole pipeline."""
 import math
 from itertools import combinations, product
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -82,13 +83,13 @@ def _threshold(top, beta):
 
 @pytest.mark.parametrize("turned", [False, True], ids=["in its plane", "turned"])
 @pytest.mark.parametrize("beta", [2, 15, 16, 40])
-def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
+def test_top_window_with_exact_ties_equals_every_subset(beta, turned):
     """A regular 12-gon and its centre, 4 clamps, trace: every value comes in tied classes
-    (on top the 15 rectangles, centroid at the centre). The one-pass window and the
-    counted one (sampled start, histogram, fill; in the part's own frame) keep the same
-    grasps, threshold and tied top set, whether the tie is at the top (beta 2), just holds
-    beta (15) or straddles the boundary (16, 40: the one-pass window then counts and fills
-    the range, a flat part in its principal frame), also with the 12-gon turned in space."""
+    (on top the 15 rectangles, centroid at the centre). The one-pass window and every
+    4-subset (each measured as the walk sums it, thresholded as the window does) keep the
+    same grasps, threshold and tied top set, whether the tie is at the top (beta 2), just
+    holds beta (15) or straddles the boundary (16, 40: the one-pass window then takes the
+    tied range, a flat part in its principal frame), also with the 12-gon turned in space."""
     a = np.arange(12) * np.pi / 6
     pts = np.column_stack([100 * np.cos(a), 100 * np.sin(a), np.zeros(12)])
     pts = np.vstack([pts, [0.0, 0.0, 0.0]])
@@ -98,16 +99,19 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
     cfg = config.load(None, ["candidates.clamps=4", "quality.measure=trace", f"quality.beta={beta}",
                              "candidates.min_clamp_spacing=5",
                              "quality.sample_size=1000"])
-    one, counted = quality.prepare({"p": band})[0], quality.prepare({"p": band})[0]
+    one = quality.prepare({"p": band})[0]
     assert one.frame is not None
-    for w in (one, counted):
-        quality.part_maximum(w, quality.sample_subsets(w.points, cfg, 1000, np.random.default_rng(0)), cfg)
+    quality.part_maximum(one, quality.sample_subsets(one.points, cfg, 1000, np.random.default_rng(0)), cfg)
     v_hi = one.v_max * (1 + quality.TIE)
-    filled = []                     # the tie fallback's fill reports its rows (beta 15: no tie, no fill)
-    quality.top_window(one, cfg, v_hi, fill_progress=lambda done, n: filled.append((done, n)))
-    assert (filled[-1] == (13, 13)) if beta != 15 else not filled
-    quality.count_window(counted, cfg, v_hi)
-    quality.fill(counted, cfg, v_hi)
+    filled = []                     # the tied range's walk reports its rows (beta 15: no tie, no walk;
+                                    # 40: the pass kept the whole range; 2, 16: a row's heap was full)
+    quality.top_window(one, cfg, v_hi, range_progress=lambda done, n: filled.append((done, n)))
+    assert (filled[-1] == (13, 13)) if beta in (2, 16) else not filled
+    every = np.array(list(combinations(range(13), 4)), dtype=np.int32)
+    values = subsets.subset_values(one.points, every, 5.0, 0.05, 1)
+    inside = (values >= 0) & (values <= subsets._kept_below(v_hi))
+    counted = SimpleNamespace(values=values[inside], subsets=every[inside])
+    quality.threshold(counted, cfg, v_hi)
     assert (one.v_min_part, one.key_min_part, one.beta_exceeded) == \
         (counted.v_min_part, counted.key_min_part, counted.beta_exceeded)
     assert one.beta_exceeded == (15 if beta < 15 else 0)
@@ -121,13 +125,13 @@ def test_top_window_with_exact_ties_equals_the_counted_window(beta, turned):
         assert len(kept(one)) == 15
     if beta < 16:
         return
-    # where the range was counted, the same window walked in the part's own frame: the
+    # where the tied range decided, the same window walked in the part's own frame: the
     # same range, histogram, grasps in the same order and values, to the bit
     own = quality.prepare({"p": band})[0]
     own.frame = own.frame_order = None
     quality.part_maximum(own, quality.sample_subsets(own.points, cfg, 1000, np.random.default_rng(0)), cfg)
     filled.clear()
-    quality.top_window(own, cfg, v_hi, fill_progress=lambda done, n: filled.append((done, n)))
+    quality.top_window(own, cfg, v_hi, range_progress=lambda done, n: filled.append((done, n)))
     assert filled[-1] == (13, 13)
     assert (one.v_lo, one.bin_lo, one.v_min_part) == (own.v_lo, own.bin_lo, own.v_min_part)
     assert np.array_equal(one.hist.sum(axis=0), own.hist.sum(axis=0))
@@ -155,55 +159,40 @@ def test_kernel_passes_agree_with_numpy_on_every_subset(measure, shape):
     for nc in (4, 5, 6):
         v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
         assert subsets.max_pass(pts, nc, 5.0, 0.05, measure, -1.0) == pytest.approx(v.max(), rel=1e-12)
-        for q in (0.9, 0.3):
-            lo, hi = np.quantile(v, q), np.quantile(v, q + 0.05)
-            hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64)
-            assert hist.sum() == ((v >= lo) & (v <= hi)).sum(), (nc, q)
-        lo, hi = np.quantile(v, 0.9), v.max() * (1 + 1e-9)
-        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64)
-        assert hist.sum() == ((v >= lo) & (v <= hi)).sum()
-        cap = hist[:, 40:].sum(axis=1, dtype=np.int64)
-        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 64, 40,
-                                                np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
-        assert np.array_equal(counts, cap)
-        assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[v >= lo + 40 * (hi - lo) / 64].tolist()}
+        for lo, hi in ((np.quantile(v, 0.9), np.quantile(v, 0.95)), (np.quantile(v, 0.3), np.quantile(v, 0.35)),
+                       (np.quantile(v, 0.9), v.max() * (1 + 1e-9))):
+            values, got = subsets.range_pass(pts, nc, 5.0, 0.05, measure, lo, hi)
+            inside = (v >= lo) & (v <= hi)
+            assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in idx[inside].tolist()}, (nc, lo)
 
 
 @pytest.mark.parametrize("measure", [0, 1], ids=["paper", "trace"])
-def test_the_fill_writes_a_thin_shell_far_below_the_top_in_lexicographic_order(measure):
-    """The last contact comes from the k-d tree's leaves, in its order; the fill still
-    writes exactly the subsets of the range, rows in (i_0, ..., i_{n-1}) order."""
+def test_a_thin_shell_far_below_the_top_comes_in_lexicographic_order(measure):
+    """The last contact comes from the k-d tree's leaves, in its order; range_pass still
+    takes exactly the subsets of the range, rows in (i_0, ..., i_{n-1}) order."""
     pts = _outline(np.random.default_rng(4), 44)
     for nc in (4, 5):
         v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
         lo, hi = np.quantile(v, 0.4), np.quantile(v, 0.402)
-        hist = subsets.histogram_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 16)
         inside = (v >= lo) & (v <= hi)
-        assert np.array_equal(hist.sum(axis=1), np.bincount(idx[inside, 0], minlength=len(pts)))
-        cap = hist.sum(axis=1, dtype=np.int64)
-        got, values, counts = subsets.fill_pass(pts, nc, 5.0, 0.05, measure, lo, hi, 16, 0,
-                                                np.concatenate([[0], np.cumsum(cap)]).astype(np.int64))
-        assert inside.sum() > 100 and np.array_equal(counts, cap)
-        assert np.array_equal(got, idx[inside]), nc
+        values, got = subsets.range_pass(pts, nc, 5.0, 0.05, measure, lo, hi)
+        assert inside.sum() > 100 and np.array_equal(got, idx[inside]), nc
         np.testing.assert_allclose(values, v[inside], rtol=1e-12)
 
 
-def test_the_fill_reports_its_rows_and_writes_the_same_in_any_chunks():
-    """The n >= 4 fill (a tie fallback's: a minute on openamr's Wheel bracket) reports rows
-    done as it goes, up to every row, and its chunks do not change what it writes."""
+def test_the_top_pass_reports_its_rows_and_keeps_the_same_in_any_chunks():
+    """The n >= 4 top pass (a minute and more per part at 6 clamps) reports rows done as
+    it goes, up to every row, and its chunks (growing, or one row pair each) do not
+    change what it keeps, ties within the margin included."""
     pts = _outline(np.random.default_rng(5), 30)
-    v, _ = _all_values(pts, 4, 5.0, 0.05, "trace")
-    lo, hi = np.quantile(v, 0.5), v.max() * (1 + 1e-9)
-    hist = subsets.histogram_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8)
-    offsets = np.concatenate([[0], np.cumsum(hist[:, 3:].sum(axis=1, dtype=np.int64))]).astype(np.int64)
+    v = np.sort(_all_values(pts, 4, 5.0, 0.05, "trace")[0])[::-1]
     seen = []
-    got = subsets.fill_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8, 3, offsets, progress=lambda d, n: seen.append((d, n)))
-    assert seen[0] == (0, 30) and seen[-1] == (30, 30) and len(seen) > 10
+    got = subsets.top_ties(pts, 4, 5.0, 0.05, 1, 500, v[0], 0.01 * v[0], progress=lambda d, n: seen.append((d, n)))
+    assert seen[0] == (0, 30) and seen[-1] == (30, 30) and len(seen) > 3
     assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))
-    whole = subsets.fill_pass(pts, 4, 5.0, 0.05, 1, lo, hi, 8, 3, offsets, chunks=1)
-    assert len(got[0]) == offsets[-1] > 1000
-    for a, b in zip(got, whole):
-        assert np.array_equal(a, b)
+    one = subsets.top_ties(pts, 4, 5.0, 0.05, 1, 500, v[0], 0.01 * v[0], chunk_bytes=1)
+    assert len(got[0]) > 500 and got[2] == one[2]
+    assert {tuple(r) for r in got[1].tolist()} == {tuple(r) for r in one[1].tolist()}
 
 
 @pytest.mark.parametrize("measure,shape,rank", [(0, _cloud, 40), (1, _cloud, 40), (1, _outline, 40),
@@ -222,6 +211,52 @@ def test_top_pass_is_the_kth_largest_of_every_subset(measure, shape, rank):
             assert len(values) == min(k, len(below)), (nc, k)
             assert {tuple(s) for s in got.tolist()} == {tuple(s) for s in want.tolist()}, (nc, k)
             assert np.sort(values)[::-1] == pytest.approx(below[:k], rel=1e-12)
+
+
+@pytest.mark.parametrize("measure,shape", [(0, _cloud), (1, _outline)], ids=["paper", "band"])
+def test_range_pass_takes_every_subset_of_a_range_in_lexicographic_order(measure, shape):
+    """range_pass (the tied range's one walk) against numpy: exactly the subsets in
+    [lo, hi] and their values, rows in (i_0, ..., i_{n-1}) order, also when its first
+    guess is far too small (1: it keeps 8x, 64x, ... as many until the answer is not full)."""
+    pts = shape(np.random.default_rng(6), 22)
+    for nc in (4, 5):
+        v, idx = _all_values(pts, nc, 5.0, 0.05, ("paper", "trace")[measure])
+        lo, hi = np.quantile(v, 0.6), np.quantile(v, 0.62)
+        inside = (v >= lo) & (v <= hi)
+        for guess in (1, 4096):
+            values, got = subsets.range_pass(pts, nc, 5.0, 0.05, measure, lo, hi, guess=guess)
+            assert inside.sum() > 50 and np.array_equal(got, idx[inside]), (nc, guess)
+            np.testing.assert_allclose(values, v[inside], rtol=1e-12)
+
+
+@pytest.mark.parametrize("turned", [False, True], ids=["own frame", "principal frame"])
+def test_top_ties_hold_every_subset_from_their_floor(turned):
+    """top_ties (frame_ties: walked in the principal frame) against numpy: the k largest
+    up to v_hi, nothing more than the margin below the k-th, and every subset from the
+    floor it returns up to v_hi; the floor is the margin below the k-th, or (top_ties)
+    just above the k-th where one row alone held k (chunks of one row pair: many merges)."""
+    pts = _outline(np.random.default_rng(12), 24)
+    frame, order, _ = subsets.principal_frame(pts)
+    v, idx = _all_values(pts, 4, 5.0, 0.05, "trace")
+    s = np.sort(v)[::-1]
+    floors = set()
+    for v_hi, k, margin in product((np.inf, float(s[5] + s[6]) / 2), (3, 40, 2500),   # (no row holds 2,500)
+                                   (0.0, 0.001 * s[0], 0.05 * s[0])):
+        if turned:
+            got_v, got, floor = subsets.frame_ties(pts, frame, order, 4, 5.0, 0.05, 1, k, v_hi, margin)
+        else:
+            got_v, got, floor = subsets.top_ties(pts, 4, 5.0, 0.05, 1, k, v_hi, margin, chunk_bytes=1)
+        below = s[s <= v_hi]
+        v_k = below[k - 1]
+        rows = {tuple(r) for r in got.tolist()}
+        assert {tuple(r) for r in idx[(v >= v_k) & (v <= v_hi)].tolist()} <= rows, (v_hi, k, margin)
+        assert {tuple(r) for r in idx[(v >= floor * (1 + 1e-12)) & (v <= v_hi)].tolist()} <= rows
+        assert got_v.min() >= (v_k - margin) * (1 - 1e-12) and len(rows) == len(got)
+        assert floor == pytest.approx(v_k - margin, rel=1e-9) or v_k * (1 - 1e-12) < floor <= v_k * (1 + 1e-9)
+        if margin:
+            floors.add(floor > v_k - margin / 2)   # just above the k-th, or the margin below it
+    # both kinds of floor were met; frame_ties walks the range a full heap left open
+    assert floors == ({False} if turned else {True, False})
 
 
 def _turned_lattice():
@@ -264,13 +299,13 @@ def test_principal_frame_passes_give_the_points_own_answer(nc):
 
 def test_frame_top_counts_the_thin_range_where_the_kth_value_is_tied(monkeypatch):
     """Where the k-th value is tied (a lattice), the walk's smallest value is within the
-    noise of it and frame_top counts and fills that thin range once instead of walking
-    again: the answer is still top_pass's, values and the subsets above the k-th."""
+    noise of it and frame_top walks that thin range once (range_pass) instead of keeping
+    more and walking again: the answer is still top_pass's, values and the subsets above the k-th."""
     pts = _turned_lattice()
     frame, order, _ = subsets.principal_frame(pts)
     ranges = []
-    count = subsets.histogram_pass
-    monkeypatch.setattr(subsets, "histogram_pass", lambda *a, **k: ranges.append(a[5:7]) or count(*a, **k))
+    walk = subsets.range_pass
+    monkeypatch.setattr(subsets, "range_pass", lambda *a, **k: ranges.append(a[5:7]) or walk(*a, **k))
     v = np.unique(_all_values(pts, 4, 40.0, 0.05, "trace")[0])[::-1]
     for v_hi, k in product((np.inf, float(v[3]), float(v[10] + v[11]) / 2), (20, 50, 400, 3000)):
         want_v, want = subsets.top_pass(pts, 4, 40.0, 0.05, 1, k, v_hi)

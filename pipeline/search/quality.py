@@ -90,30 +90,33 @@ def _max_pass(w, cfg, seed):
     return subsets.max_pass(w.points, clamps(cfg), spacing, height, measure, seed)
 
 
-def _top_pass(w, cfg, k, v_hi, cut, progress):
+def _top_ties(w, cfg, k, v_hi, margin, cut, progress):
     spacing, height, measure = _params(cfg)
     if _turned(w, cfg):
-        return subsets.frame_top(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure, k, v_hi,
-                                 cut=cut, progress=progress)
-    return subsets.top_pass(w.points, clamps(cfg), spacing, height, measure, k, v_hi, cut=cut, progress=progress)
+        return subsets.frame_ties(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure, k, v_hi,
+                                  margin, cut=cut, progress=progress)
+    return subsets.top_ties(w.points, clamps(cfg), spacing, height, measure, k, v_hi, margin, cut=cut,
+                            progress=progress)
+
+
+def _three_clamps(cfg, what):
+    if clamps(cfg) != 3:
+        raise ValueError(f"{what}: candidates.clamps = {clamps(cfg)}: the counted window is for 3 clamps; "
+                         f"n >= 4 takes top_window")
 
 
 def _histogram_pass(points, cfg, v_lo, v_hi, progress):
     spacing, height, measure = _params(cfg)
-    nbins = cfg["quality"]["histogram_bins"]
-    if clamps(cfg) == 3:
-        return triples.histogram_pass(points, spacing, height, measure, v_lo, v_hi, nbins, progress=progress)
-    return subsets.histogram_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins,
+    _three_clamps(cfg, "count_window")
+    return triples.histogram_pass(points, spacing, height, measure, v_lo, v_hi, cfg["quality"]["histogram_bins"],
                                   progress=progress)
 
 
-def _fill_pass(points, cfg, v_lo, v_hi, bin_lo, offsets, progress):
+def _fill_pass(points, cfg, v_lo, v_hi, bin_lo, offsets):
     spacing, height, measure = _params(cfg)
-    nbins = cfg["quality"]["histogram_bins"]
-    if clamps(cfg) == 3:                # (the triples' fill takes seconds: no progress)
-        return triples.fill_pass(points, spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets)
-    return subsets.fill_pass(points, clamps(cfg), spacing, height, measure, v_lo, v_hi, nbins, bin_lo, offsets,
-                             progress=progress)
+    _three_clamps(cfg, "fill")
+    return triples.fill_pass(points, spacing, height, measure, v_lo, v_hi, cfg["quality"]["histogram_bins"], bin_lo,
+                             offsets)
 
 
 @dataclass
@@ -253,17 +256,17 @@ def _sampled_cut(w, cfg, v_hi, want):
     return float(below[rank]) if rank < len(below) else 0.0
 
 
-def count_window(w, cfg, v_hi, progress=None, v_lo=None):
-    """Exact per-row counts of part ``w`` on a range ``[v_lo, v_hi]`` holding > beta grasps
-    (all of them when the part has no more). Without ``v_lo`` the range starts at the
-    sampled quantile expected to hold 4 beta grasps and widens until it holds more."""
+def count_window(w, cfg, v_hi, progress=None):
+    """Exact per-row counts of part ``w`` (3 clamps) on a range ``[v_lo, v_hi]`` holding > beta
+    grasps (all of them when the part has no more): the range starts at the sampled quantile
+    expected to hold 4 beta grasps and widens until it holds more."""
     beta = cfg["quality"]["beta"]
     factor = 4.0
     while True:
-        lo = min(_sampled_cut(w, cfg, v_hi, factor * beta), v_hi * 0.999999) if v_lo is None else v_lo
+        lo = min(_sampled_cut(w, cfg, v_hi, factor * beta), v_hi * 0.999999)
         hist = _histogram_pass(w.points, cfg, lo, v_hi, progress)
         counted = int(hist.sum(dtype=np.int64))
-        if counted > beta or lo == 0.0 or v_lo is not None:
+        if counted > beta or lo == 0.0:
             break
         factor *= 8.0
     w.v_lo, w.hist = lo, hist
@@ -277,12 +280,12 @@ def _boundary_bin(counts, beta):
     return int(over[-1]) if len(over) else 0
 
 
-def fill(w, cfg, v_hi, progress=None):
-    """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi`` (n >= 4: rows
-    reported to ``progress``); set its threshold."""
+def fill(w, cfg, v_hi):
+    """Enumerate part ``w``'s grasps from its boundary bin up to ``v_hi`` (3 clamps); set its
+    threshold."""
     cap = w.hist[:, w.bin_lo:].sum(axis=1, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(cap)]).astype(np.int64)
-    grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets, progress)
+    grasps, values, counts = _fill_pass(w.points, cfg, w.v_lo, v_hi, w.bin_lo, offsets)
     if not np.array_equal(counts, cap):
         raise RuntimeError(f"part {w.name}: fill wrote {counts.sum()} rows, histogram counted {cap.sum()}")
     w.subsets, w.values = grasps, values
@@ -312,14 +315,27 @@ def threshold(w, cfg, v_hi):
         w.key_min_part = int(keys.min()) if len(keys) else 0
 
 
-def _frame_window(w, cfg, v_lo, v_hi, progress=None, fill_progress=None):
-    """:func:`count_window` from ``v_lo`` and :func:`fill` for a flat part, walked in its
-    principal frame (:func:`pipeline.search.subsets.frame_range`): the same grasps, their
-    histogram binned from the exact values."""
+def _range_window(w, cfg, v_lo, v_hi, progress=None, found=None):
+    """n >= 4: every grasp of part ``w`` in ``[v_lo, v_hi]``, binned as
+    :func:`count_window` bins them and kept from the boundary bin up as :func:`fill` keeps
+    them, in its order; its threshold. ``found``: ``(values, grasps)`` known to hold every
+    one of them, else one walk (:func:`pipeline.search.subsets.range_pass`; a flat part in
+    its principal frame, :func:`pipeline.search.subsets.frame_range`: the same grasps),
+    which keeps twice beta at first (the range holds more than beta)."""
     spacing, height, measure = _params(cfg)
     beta, nbins = cfg["quality"]["beta"], cfg["quality"]["histogram_bins"]
-    values, grasps = subsets.frame_range(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure,
-                                         v_lo, v_hi, progress=progress, fill_progress=fill_progress)
+    if found is not None:
+        values, grasps = found
+        inside = values >= v_lo
+        values, grasps = values[inside], grasps[inside]
+        order = np.lexsort(grasps.T[::-1]) if len(grasps) else np.arange(0)
+        values, grasps = values[order], grasps[order]
+    elif _turned(w, cfg):
+        values, grasps = subsets.frame_range(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure,
+                                             v_lo, v_hi, guess=2 * (beta + 1), progress=progress)
+    else:
+        values, grasps = subsets.range_pass(w.points, clamps(cfg), spacing, height, measure, v_lo, v_hi,
+                                            guess=2 * (beta + 1), progress=progress)
     bins = np.minimum(((values - v_lo) * (nbins / (v_hi - v_lo))).astype(np.int64), nbins - 1)
     hist = np.bincount(bins, minlength=nbins)
     w.v_lo, w.hist, w.bin_lo = v_lo, hist.astype(np.uint32)[None, :], _boundary_bin(hist, beta)
@@ -328,21 +344,24 @@ def _frame_window(w, cfg, v_lo, v_hi, progress=None, fill_progress=None):
     threshold(w, cfg, v_hi)
 
 
-def top_window(w, cfg, v_hi, progress=None, fill_progress=None):
+def top_window(w, cfg, v_hi, progress=None, range_progress=None):
     """n >= 4: part ``w``'s beta + 1 largest grasps up to ``v_hi`` in one pass
-    (:func:`pipeline.search.subsets.top_pass`; for the trace measure
-    :func:`pipeline.search.subsets.frame_top`, the same grasps), its threshold, and the
+    (:func:`pipeline.search.subsets.top_ties`; for the trace measure
+    :func:`pipeline.search.subsets.frame_ties`, the same grasps), its threshold, and the
     exact histogram of what it kept.
 
     A sample cannot place the quantile that holds beta grasps (beta / C(700, 6) = 1e-9 of
     them), so :func:`count_window`'s sampled start would count some 800 beta; this pass
     keeps beta + 1 and only starts its cut at the sample's guess (a guess that finds fewer
     than beta + 1 is lowered and the pass rerun, so the guess cannot lose a grasp).
-    Where the beta-th and (beta + 1)-th largest tie (tie keys), ties the pass may have
-    left out decide, so the range from that value down by two tie widths
-    is counted and filled exactly instead (:func:`count_window`, :func:`fill`; a flat
-    part in its principal frame, :func:`_frame_window`). The passes report their rows to
-    ``progress``, that fill to ``fill_progress``.
+    Where the beta-th and (beta + 1)-th largest tie (tie keys), every grasp of the range
+    from that value down by two tie widths decides, binned and kept as
+    :func:`count_window` and :func:`fill` would (:func:`_range_window`). The pass keeps
+    every grasp within three tie widths of its (beta + 1)-th
+    (:func:`pipeline.search.subsets.top_ties`), so it holds that range, unless one row
+    alone held beta + 1 grasps above it (its floor says so): then the range is walked
+    once more. The top pass reports its rows to ``progress``, that walk to
+    ``range_progress``.
     """
     beta = cfg["quality"]["beta"]
     nbins = cfg["quality"]["histogram_bins"]
@@ -352,20 +371,18 @@ def top_window(w, cfg, v_hi, progress=None, fill_progress=None):
         # top when it cannot place it); when fewer are found there it was too high:
         # start lower, at 0 in the end
         cut = _sampled_cut(w, cfg, v_hi, factor * (beta + 1)) if factor < 4.0 * 8 ** 3 else 0.0
-        values, grasps = _top_pass(w, cfg, beta + 1, v_hi, cut, progress)
+        values, grasps, floor = _top_ties(w, cfg, beta + 1, v_hi, 3 * TIE * v_hi, cut, progress)
         if len(values) > beta or cut == 0.0:
             break
         factor *= 8.0
     if len(values) > beta:
-        keys = np.sort(tie_key(values, v_hi / (1 + TIE)))
+        top = np.argpartition(values, len(values) - beta - 1)[len(values) - beta - 1:]
+        keys = np.sort(tie_key(values[top], v_hi / (1 + TIE)))
         if keys[1] == keys[0]:
-            v_lo = max(0.0, float(values.min()) - 2 * TIE * v_hi)
-            if _turned(w, cfg):
-                _frame_window(w, cfg, v_lo, v_hi, progress, fill_progress)
-            else:
-                count_window(w, cfg, v_hi, progress, v_lo=v_lo)
-                fill(w, cfg, v_hi, fill_progress)
+            v_lo = max(0.0, float(values[top].min()) - 2 * TIE * v_hi)
+            _range_window(w, cfg, v_lo, v_hi, range_progress, (values, grasps) if floor <= v_lo else None)
             return
+        values, grasps = values[top], grasps[top]
     # the fill pass's order (first contact, then the walk's: lexicographic), whatever
     # order the heaps and the merges left
     order = np.lexsort(grasps.T[::-1]) if len(grasps) else np.arange(0)
@@ -419,7 +436,7 @@ def count_and_fill(w, cfg, v_hi, log, what="counting"):
     progress line's name for the pass); returns ``w``."""
     progress = Progress(log, f"quality: part {w.name}: {what}")
     if clamps(cfg) >= 4:
-        top_window(w, cfg, v_hi, progress, Progress(log, f"quality: part {w.name}: filling"))
+        top_window(w, cfg, v_hi, progress, Progress(log, f"quality: part {w.name}: the tied range"))
     else:
         count_window(w, cfg, v_hi, progress)
         fill(w, cfg, v_hi)

@@ -1,6 +1,7 @@
 """numba kernels that enumerate every n-subset (n = 4..6 clamps) of a part's boundary
 triangles by branch and bound: the n-clamp counterparts of :mod:`pipeline.search.triples`'
-max, histogram, fill and sample passes (n = 3 keeps its own tuned triple loops).
+max and sample passes, and a top and a range pass in place of the histogram and fill
+(n = 3 keeps its own tuned triple loops).
 
 For n contacts and one axis the sum of squared pairwise differences is
 ``P = sum_{p<q} (x_p - x_q)^2`` and the population variance ``var = P / n^2``. Measures
@@ -30,9 +31,9 @@ from the first along x (``var_x >= R^2 / (2 n)`` for a range ``R``).
 The trace measure does not change under a rotation, and a flat part is seldom aligned
 with its coordinate axes (a blank turned 35 degrees in its drawing): its axis-aligned
 boxes then hold much empty space and prune little. :func:`frame_top` and
-:func:`frame_max` (and :func:`frame_range`, a count and fill of a range) walk the part
+:func:`frame_max` (and :func:`frame_range`, every subset of a range) walk the part
 in its principal axes (:func:`principal_frame`) instead, and give exactly what
-:func:`top_pass` and :func:`max_pass` (:func:`histogram_pass` and :func:`fill_pass`) give
+:func:`top_pass` and :func:`max_pass` (:func:`range_pass`) give
 on the points' own frame: every value is recomputed there (:func:`subset_values`, the walk's own sums), and a
 range widened by :data:`FRAME_NOISE` and checked afterwards absorbs the rotation's float
 noise.
@@ -46,9 +47,9 @@ import numpy as np
 from numba import njit, prange
 
 from .measure import (BLOCK, FASTMATH, SLACK, STACK, block_boxes, is_sorted, kd_boxes, open_node, row_chunks,
-                      row_of, sorted_slot, suffix_boxes)
+                      row_of, suffix_boxes)
 
-MODE_MAX, MODE_COUNT, MODE_FILL, MODE_TOP = 0, 1, 2, 3
+MODE_MAX, MODE_TOP = 0, 3
 FRAME_EXTRA = 1 / 64  # frame_top keeps this fraction more than asked (64 at least): the float
                       # noise at the k-th shows, and grasps at an exact limit in the points' own
                       # frame (a spacing of 50 mm between two centroids: 49.99999999999999)
@@ -195,20 +196,16 @@ def _last_contacts(P, mu, level, nc, tree, j, measure, low, top, stack, ks):
 
 @njit(cache=True, fastmath=FASTMATH)
 def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, cut, top, reach2, mode,
-          v_lo, scale, nbins, bin_lo, hist, subsets, values, w, end, shared):
+          v_lo, subsets, values, w, end, shared):
     """Every valid subset with first contact ``i`` and measure in ``[cut, top]``, by mode:
-    ``MODE_MAX`` returns the largest measure (``cut`` rises with it); ``MODE_COUNT`` adds
-    each to ``hist[i, bin]``; ``MODE_FILL`` writes those of bin ``>= bin_lo`` into rows
-    ``w..end-1`` of ``subsets`` and ``values`` and returns the next free row; ``MODE_TOP``
+    ``MODE_MAX`` returns the largest measure (``cut`` rises with it); ``MODE_TOP``
     keeps the ``end`` largest measures ``>= v_lo`` in the min-heap ``values[:w]`` (their
     subsets in ``subsets[:w]``) and returns its size: once it is full, ``cut`` rises to its minimum, and to ``shared[0]``,
     a cut any other row may raise (every row's heap minimum is at most the part's
     ``end``-th largest measure, so pruning below it loses none of them).
 
     The last contact is taken from the leaves of ``tree`` that may complete the prefix
-    (:func:`_last_contacts`), the others in blocks of consecutive sorted points; the
-    fill writes each prefix's completions in ascending order, so rows come out
-    lexicographic."""
+    (:func:`_last_contacts`), the others in blocks of consecutive sorted points."""
     n = x.shape[0]
     nb = blo.shape[0]
     idx = np.empty(nc, dtype=np.int64)
@@ -225,7 +222,6 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
     stack = np.empty(STACK, np.int64)
     ks = np.empty(n, np.int64)          # the last contacts of the current prefix
     nks = 0
-    w0 = w                              # the fill's first row of the current prefix
     last = nc - 1
     best = cut
     idx[0] = i
@@ -238,10 +234,7 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
     level = 1
     cur[1] = i + 1
     first[1] = i + 1
-    rising = mode == MODE_MAX or mode == MODE_TOP
     while level >= 1:
-        if mode == MODE_FILL and w >= end:
-            break
         rest = nc - 1 - level               # contacts still to place after this one
         if mode == MODE_TOP and shared[0] > best:
             best = shared[0]
@@ -259,7 +252,7 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
             if (x[j] - x[i]) * (x[j] - x[i]) > reach2:
                 level -= 1
                 continue
-        low = best * (1.0 - SLACK) if rising else cut
+        low = best * (1.0 - SLACK)
         if level < last and (j % BLOCK == 0 or j == first[level]):
             # the block of j: a next contact in its box, the rest after j
             b = j // BLOCK
@@ -311,37 +304,22 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
                 continue
             if v < v_lo or v > top / (1.0 + SLACK):
                 continue
-            if mode == MODE_TOP:
-                if w == end and v <= values[0]:
-                    continue
-                if not _non_collinear(d2, nc, height2):
-                    continue
-                if w < end:
-                    w = _heap_push(values, subsets, w, v, idx)
-                else:
-                    _heap_put(values, subsets, w, 0, v, idx)
-                if w == end and values[0] > best:
-                    best = values[0]
-                    if best > shared[0]:
-                        shared[0] = best
+            if w == end and v <= values[0]:
                 continue
             if not _non_collinear(d2, nc, height2):
                 continue
-            bb = min(np.int64((v - v_lo) * scale), nbins - 1)
-            if mode == MODE_COUNT:
-                hist[i, bb] += 1
-            elif bb >= bin_lo:
-                p = sorted_slot(subsets, values, w0, w, j)   # ascending last contact in the prefix
-                for m in range(nc):
-                    subsets[p, m] = idx[m]
-                values[p] = v
-                w += 1
-                if w >= end:
-                    break
+            if w < end:
+                w = _heap_push(values, subsets, w, v, idx)
+            else:
+                _heap_put(values, subsets, w, 0, v, idx)
+            if w == end and values[0] > best:
+                best = values[0]
+                if best > shared[0]:
+                    shared[0] = best
             continue
         # descend if the completions of the new prefix can reach the range
         ub, lb = _bounds(P, mu, l1, nc, slo[j], shi[j], rest - 1, slo[j], shi[j], slo[j], shi[j], measure)
-        low = best * (1.0 - SLACK) if rising else cut
+        low = best * (1.0 - SLACK)
         if ub < low or lb > top:
             continue
         level = l1
@@ -350,10 +328,7 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
         if level == last:
             nks = _last_contacts(P, mu, level, nc, tree, j, measure, low, top, stack, ks)
             cur[level] = 0
-            w0 = w
-    if rising:
-        return best, w
-    return 0.0, w
+    return best, w
 
 
 @njit(cache=True)
@@ -373,7 +348,6 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
     n = points.shape[0]
     x, y, z, slo, shi, blo, bhi, tree = _columns(points)
     row_max = np.full(max(n, 1), -1.0)
-    none2 = np.zeros((1, 1), dtype=np.uint32)
     sub = np.zeros((1, nc), dtype=np.int32)
     val = np.zeros(1)
     for t in prange((n + 1) // 2):
@@ -382,7 +356,7 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
             if i < 0:
                 continue
             best, _ = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
-                            measure, seed, np.inf, np.inf, MODE_MAX, 0.0, 1.0, 1, 0, none2, sub, val, 0, 0, val)
+                            measure, seed, np.inf, np.inf, MODE_MAX, 0.0, sub, val, 0, 0, val)
             row_max[i] = best
     return row_max.max()
 
@@ -390,17 +364,9 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
 def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None, chunk_bytes=2**28):
     """The ``k`` valid ``nc``-subsets of largest measure in ``[cut, v_hi]`` (all of them when
     there are fewer), in no order: the ``k`` largest up to ``v_hi`` whenever ``k`` are found
-    (a ``cut`` too high returns fewer).
-
-    Rows (first contacts) run in chunks; each row keeps its own ``k`` largest in a
-    min-heap and prunes below the best heap minimum any row has reached (each is at most
-    the ``k``-th largest); between chunks the kept subsets are merged into the part's ``k``
-    largest, whose minimum is the next chunk's cut. A chunk's heaps take at most
-    ``chunk_bytes``.
-
-    Exact above the ``k``-th largest value ``v_k``: every subset of measure ``> v_k`` is
-    returned (a row drops one only when it holds ``k`` larger). Of those *at* ``v_k`` (ties)
-    some may be left out, which one is not fixed.
+    (a ``cut`` too high returns fewer). Exact above the ``k``-th largest value ``v_k``:
+    every subset of measure ``> v_k`` is returned; of those *at* ``v_k`` (ties) some may be
+    left out, which one is not fixed (:func:`top_ties` keeps them).
 
     Returns
     -------
@@ -409,26 +375,91 @@ def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progr
     subsets : (m, nc) int32
         Point indices, ascending.
     """
+    values, rows, _ = top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, 0.0, cut, progress, chunk_bytes)
+    if len(values) > k:
+        keep = np.argpartition(values, len(values) - k)[len(values) - k:]
+        values, rows = values[keep], rows[keep]
+    return values, rows
+
+
+def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.0, progress=None, chunk_bytes=2**28):
+    """The ``k`` valid ``nc``-subsets of largest measure in ``[cut, v_hi]`` and every one
+    within ``margin`` below the ``k``-th largest value ``v_k`` (its ties), with the floor
+    from which the answer holds every subset.
+
+    Rows (first contacts) run in chunks of 1, 2, 4, ... row pairs; each row keeps its own
+    ``k`` largest in a min-heap. Between chunks the kept subsets are merged, keeping every
+    one ``>= v_k - margin``, which is the next chunk's cut. A row whose heap is full prunes
+    below its minimum, and so does every other row (the best such minimum, ``shared``;
+    each is at most ``v_k``), so the answer then holds every subset only above ``v_k``. A
+    chunk's heaps take at most ``chunk_bytes``.
+
+    Returns
+    -------
+    values : (m,) float64
+        ``m >= min(k, count)``: every kept value ``>= v_k - margin``.
+    subsets : (m, nc) int32
+        Point indices, ascending.
+    floor : float
+        Every valid subset with measure in ``[floor, v_hi]`` is in the answer: ``v_k -
+        margin``, ``cut`` when fewer than ``k`` were found, just above ``v_k`` when a row's
+        heap was full.
+    """
     n = points.shape[0]
     pairs = (n + 1) // 2
     per = int(max(1, min(32, chunk_bytes // (2 * k * (8 + 4 * nc)))))
     values = np.empty(0)
     rows = np.empty((0, nc), dtype=np.int32)
+    full = False
+    low = cut
     if progress is not None and n:
         progress(0, n)                  # the pass starts: its rate is timed from here
-    for t0 in range(0, pairs, per):
-        t1 = min(pairs, t0 + per)
-        heaps, subs, sizes = _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1)
+    t0, step = 0, 1
+    while t0 < pairs:
+        # growing chunks: the first rows' kept subsets raise the cut before most rows are
+        # walked (a row's own cut rises only once its heap is full)
+        t1 = min(pairs, t0 + step)
+        step = min(per, 2 * step)
+        heaps, subs, sizes = _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, low, t0, t1)
+        full = full or bool((sizes == k).any())
         values = np.concatenate([values] + [heaps[r, :sizes[r]] for r in range(len(sizes))])
         rows = np.concatenate([rows] + [subs[r, :sizes[r]] for r in range(len(sizes))])
-        if len(values) > k:
-            keep = np.argpartition(values, len(values) - k)[len(values) - k:]
+        if len(values) >= k:
+            v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+            keep = values >= v_k - margin
             values, rows = values[keep], rows[keep]
-        if len(values) == k:
-            cut = max(cut, float(values.min()))
+            low = max(low, v_k - margin)
         if progress is not None:
             progress(min(n, 2 * t1), n)
-    return values, rows
+        t0 = t1
+    if len(values) < k:
+        floor = cut                     # (no row's heap was full: it would hold k)
+    else:
+        v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+        floor = float(np.nextafter(v_k, np.inf)) if full else v_k - margin
+    return values, rows, floor
+
+
+def range_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, guess=4096, progress=None):
+    """Every valid ``nc``-subset with measure in ``[v_lo, v_hi]``, in one walk (the n = 3
+    window counts them and then fills them, two walks): :func:`top_pass` from a cut of
+    ``v_lo``, keeping ``guess``, rerun keeping 8x as many while it comes back full (only a
+    full answer can have left one out).
+
+    Returns
+    -------
+    values : (m,) float64
+    subsets : (m, nc) int32
+        Point indices, ascending; rows in lexicographic order (the n = 3 fill's).
+    """
+    k = max(1, int(guess))
+    while True:
+        values, rows = top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=v_lo, progress=progress)
+        if len(values) < k:
+            break
+        k *= 8
+    lex = np.lexsort(rows.T[::-1]) if len(rows) else np.arange(0)
+    return values[lex], rows[lex]
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -444,7 +475,6 @@ def _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1):
     subs = np.empty((2 * (t1 - t0), k, nc), dtype=np.int32)
     sizes = np.zeros(2 * (t1 - t0), dtype=np.int64)
     shared = np.full(1, cut)
-    hist = np.zeros((1, 1), dtype=np.uint32)
     for t in prange(t0, t1):
         for side in range(2):
             i = row_of(np.int64(t), side, np.int64(n))
@@ -452,94 +482,10 @@ def _top_rows(points, nc, spacing, height_ratio, measure, k, v_hi, cut, t0, t1):
                 continue
             r = 2 * (t - t0) + side
             _, w = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
-                         measure, cut, top, reach2, MODE_TOP, cut, 1.0, 1, 0, hist, subs[r], heaps[r], 0, k,
+                         measure, cut, top, reach2, MODE_TOP, cut, subs[r], heaps[r], 0, k,
                          shared)
             sizes[r] = w
     return heaps, subs, sizes
-
-
-def histogram_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, progress=None, chunks=16):
-    """Count every valid ``nc``-subset with measure in ``[v_lo, v_hi]`` into per-row bins
-    (as :func:`pipeline.search.triples.histogram_pass`: row = first contact).
-
-    Returns
-    -------
-    hist : (n, nbins) uint32
-    """
-    n = points.shape[0]
-    hist = np.zeros((n, nbins), dtype=np.uint32)
-    for t0, t1 in row_chunks(n, chunks, progress):
-        _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1)
-    return hist
-
-
-
-@njit(parallel=True, cache=True, fastmath=FASTMATH)
-def _histogram_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, hist, t0, t1):
-    n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
-    top = v_hi * (1.0 + SLACK)
-    reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
-    scale = nbins / (v_hi - v_lo)
-    sub = np.zeros((1, nc), dtype=np.int32)
-    val = np.zeros(1)
-    for t in prange(t0, t1):
-        for side in range(2):
-            i = row_of(np.int64(t), side, np.int64(n))
-            if i < 0:
-                continue
-            _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio, measure,
-                  v_lo * (1.0 - SLACK), top, reach2, MODE_COUNT, v_lo, scale, nbins, 0, hist, sub, val, 0, 0, val)
-
-
-def fill_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, progress=None,
-              chunks=16):
-    """Write every valid ``nc``-subset of bin ``>= bin_lo`` with measure ``<= v_hi`` (as
-    :func:`pipeline.search.triples.fill_pass`; ``offsets`` from the histogram's counts).
-    Rows (first contacts) run in ``chunks``, as :func:`histogram_pass`'s, each row writing
-    only its own rows ``offsets[i]..offsets[i + 1] - 1``, so the result does not depend on
-    the chunks; ``progress(done, n)`` is called after each.
-
-    Returns
-    -------
-    subsets : (offsets[-1], nc) int32
-        Point indices, ascending.
-    values : (offsets[-1],) float64
-    counts : (n,) int64
-    """
-    n = points.shape[0]
-    total = offsets[n]
-    subsets = np.empty((total, nc), dtype=np.int32)
-    values = np.empty(total, dtype=np.float64)
-    counts = np.zeros(n, dtype=np.int64)
-    for t0, t1 in row_chunks(n, chunks, progress):
-        _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, subsets, values,
-                   counts, t0, t1)
-    return subsets, values, counts
-
-
-@njit(parallel=True, cache=True, fastmath=FASTMATH)
-def _fill_rows(points, nc, spacing, height_ratio, measure, v_lo, v_hi, nbins, bin_lo, offsets, subsets, values,
-               counts, t0, t1):
-    """:func:`fill_pass` on the row pairs ``t0..t1-1``, into ``subsets``, ``values`` and
-    ``counts``."""
-    n = points.shape[0]
-    x, y, z, slo, shi, blo, bhi, tree = _columns(points)
-    scale = nbins / (v_hi - v_lo)
-    v_cut = v_lo + bin_lo / scale
-    cut = v_cut * (1.0 - SLACK) - 1e-300
-    top = v_hi * (1.0 + SLACK)
-    reach2 = 2.0 * nc * top if is_sorted(x) else np.inf
-    hist = np.zeros((1, 1), dtype=np.uint32)
-    for t in prange(t0, t1):
-        for side in range(2):
-            i = row_of(np.int64(t), side, np.int64(n))
-            if i < 0 or offsets[i] == offsets[i + 1]:
-                continue
-            _, w = _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing * spacing, height_ratio * height_ratio,
-                         measure, cut, top, reach2, MODE_FILL, v_lo, scale, nbins, bin_lo, hist, subsets,
-                         values, offsets[i], offsets[i + 1], values)
-            counts[i] = w - offsets[i]
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
@@ -676,37 +622,23 @@ def _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure,
     return values[keep], subs[keep]
 
 
-def _frame_fill(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None, fill_progress=None):
-    """Every valid ``nc``-subset of ``frame`` in ``[v_lo, v_hi]`` under the limits given
-    (the caller's widened ones): counted (:func:`histogram_pass`, one bin, reported to
-    ``progress``), then written (:func:`fill_pass`, to ``fill_progress``). Returns the
-    subsets (rows of ``frame``) and their values there."""
-    hist = histogram_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, progress=progress)
-    offsets = np.concatenate([[0], np.cumsum(hist[:, 0], dtype=np.int64)])
-    rows, walked, _ = fill_pass(frame, nc, spacing, height_ratio, measure, v_lo, v_hi, 1, 0, offsets,
-                                progress=fill_progress)
-    return rows, walked
-
-
-def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, progress=None,
-                fill_progress=None):
+def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, v_hi, guess=4096, progress=None):
     """Every valid ``nc``-subset of ``points`` with measure in ``[v_lo, v_hi]`` (those
-    :func:`histogram_pass` counts and :func:`fill_pass` writes there), walked on ``frame``
-    (:func:`principal_frame`) for the trace measure: counted and filled on the range and
-    limits widened by :data:`FRAME_NOISE`, then measured on ``points`` and held to the
-    exact ones. The count reports to ``progress``, the fill to ``fill_progress``.
+    :func:`range_pass` takes there), walked on ``frame``
+    (:func:`principal_frame`) for the trace measure: walked once (:func:`range_pass`,
+    ``guess`` as there, reported to ``progress``) on the range and limits widened by :data:`FRAME_NOISE`,
+    then measured on ``points`` and held to the exact ones.
 
     Returns
     -------
     values : (m,) float64
     subsets : (m, nc) int32
-        Point indices of ``points``, ascending; rows in lexicographic order (the order
-        :func:`fill_pass` writes them in on ``points``).
+        Point indices of ``points``, ascending; rows in lexicographic order.
     """
     _trace_only("frame_range", measure)
     g = FRAME_NOISE
-    rows, walked = _frame_fill(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, v_lo * (1 - g),
-                               v_hi * (1 + g), progress, fill_progress)
+    walked, rows = range_pass(frame, nc, spacing * (1 - g), height_ratio * (1 - g), measure, v_lo * (1 - g),
+                              v_hi * (1 + g), guess=guess, progress=progress)
     values, subs = _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, v_lo,
                                _kept_below(v_hi))
     lex = np.lexsort(subs.T[::-1]) if len(subs) else np.arange(0)
@@ -715,18 +647,8 @@ def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, 
 
 def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None):
     """:func:`top_pass` on ``points`` (same arguments and answer), walked on ``frame``
-    (``points`` turned, rows ``order``: :func:`principal_frame`), for the trace measure.
-
-    The frame's walk runs with the range and the spacing and height limits widened by
-    :data:`FRAME_NOISE`, and keeps a fraction :data:`FRAME_EXTRA` more than ``k``; each subset it
-    returns is then measured on ``points`` (:func:`subset_values`) and held to the exact
-    limits. The answer is complete when the walk found fewer than it keeps, or when the
-    ``k``-th exact value ``v_k`` lies above the walk's smallest ``m`` by more than the
-    noise (no subset it dropped can beat it). Otherwise values are tied (or nearly) at
-    the boundary, as on a regular mesh: every subset the walk may have dropped has a
-    frame value in ``[v_k (1 - noise), m]``, so that thin range is counted and filled
-    (:func:`histogram_pass`, :func:`fill_pass`) and merged. Only when fewer than ``k``
-    of the kept subsets pass the exact limits does ``extra`` grow and the walk rerun.
+    (``points`` turned, rows ``order``: :func:`principal_frame`), for the trace measure
+    (:func:`frame_ties`, its ``k`` largest).
 
     Returns
     -------
@@ -734,10 +656,44 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
     subsets : (m, nc) int32
         Point indices of ``points``, ascending.
     """
-    _trace_only("frame_top", measure)
+    values, subs, _ = frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, 0.0, cut,
+                                 progress)
+    if len(values) > k:
+        top = np.argpartition(values, len(values) - k)[len(values) - k:]
+        values, subs = values[top], subs[top]
+    return values, subs
+
+
+def frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.0, progress=None):
+    """:func:`top_ties` on ``points`` (same arguments and answer: the ``k`` largest, every
+    subset within ``margin`` below the ``k``-th ``v_k``, and a floor from which every
+    subset is in the answer), walked on ``frame`` (``points`` turned, rows ``order``:
+    :func:`principal_frame`), for the trace measure.
+
+    The frame's walk (:func:`top_ties`) runs with the range and the spacing and height
+    limits widened by :data:`FRAME_NOISE`, keeps a fraction :data:`FRAME_EXTRA` more than
+    ``k`` and a margin wider by three times the noise; each subset it returns is then
+    measured on ``points`` (:func:`subset_values`) and held to the exact limits. A subset
+    whose exact value is above the walk's floor by the noise was found, so the answer is
+    complete when that exact floor is at most ``v_k - margin``. Otherwise values are tied
+    (or nearly) at the boundary, as on a regular mesh: every subset the walk may have
+    dropped lies in the thin range from ``(v_k - margin)`` less the noise to the walk's
+    floor, which is walked once more (:func:`range_pass`) and merged. Only when fewer
+    than ``k`` of the kept subsets pass the exact limits does ``extra`` grow and the walk
+    rerun.
+
+    Returns
+    -------
+    values : (m,) float64
+    subsets : (m, nc) int32
+        Point indices of ``points``, ascending.
+    floor : float
+    """
+    _trace_only("frame_ties", measure)
     g = FRAME_NOISE
     hi = _kept_below(v_hi)
     sp, hr = spacing * (1 - g), height_ratio * (1 - g)
+    wider = margin + 3 * g * v_hi if np.isfinite(v_hi) else margin
 
     def own(rows, walked):
         return _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, cut, hi)
@@ -745,25 +701,27 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
     extra = max(64, int(k * FRAME_EXTRA))
     while True:
         want = k + extra
-        walked, rows = top_pass(frame, nc, sp, hr, measure, want, v_hi * (1 + g), cut=cut - g * abs(cut),
-                                progress=progress)
+        walked, rows, walk_floor = top_ties(frame, nc, sp, hr, measure, want, v_hi * (1 + g), wider,
+                                            cut=cut - g * abs(cut), progress=progress)
         values, subs = own(rows, walked)
+        floor = walk_floor + g * abs(walk_floor)       # a subset of this exact value or more was found
         if len(walked) < want:
-            break                                       # every subset in the range
+            return values, subs, cut                    # every subset in the range
         if len(values) >= k:
-            v_k, m = np.partition(values, len(values) - k)[len(values) - k], float(walked.min())
-            if v_k > m * (1 + g):
-                break                                   # none it dropped can reach the k-th
+            v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+            if floor <= v_k - margin:
+                break
             # the thin range the dropped ones may hold
-            v2, s2 = own(*_frame_fill(frame, nc, sp, hr, measure, v_k * (1 - 2 * g), m * (1 + g)))
+            lo = (v_k - margin) * (1 - 2 * g)
+            thin_v, thin = range_pass(frame, nc, sp, hr, measure, lo, walk_floor * (1 + g))
+            v2, s2 = own(thin, thin_v)
             subs, first = np.unique(np.concatenate([subs, s2]), axis=0, return_index=True)
             values = np.concatenate([values, v2])[first]
+            floor = lo + g * abs(lo)
             break
         extra *= 8
-    if len(values) > k:
-        top = np.argpartition(values, len(values) - k)[len(values) - k:]
-        values, subs = values[top], subs[top]
-    return values, subs
+    keep = values >= v_k - margin                       # (floor <= v_k - margin)
+    return values[keep], subs[keep], max(v_k - margin, cut)
 
 
 def frame_max(points, frame, order, nc, spacing, height_ratio, measure, seed):
