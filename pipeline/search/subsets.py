@@ -387,7 +387,7 @@ def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.
     within ``margin`` below the ``k``-th largest value ``v_k`` (its ties), with the floor
     from which the answer holds every subset.
 
-    Rows (first contacts) run in chunks of 1, 2, 4, ... row pairs; each row keeps its own
+    Rows (first contacts) run in chunks of 2, 4, 8, ... row pairs; each row keeps its own
     ``k`` largest in a min-heap. Between chunks the kept subsets are merged, keeping every
     one ``>= v_k - margin``, which is the next chunk's cut. A row whose heap is full prunes
     below its minimum, and so does every other row (the best such minimum, ``shared``;
@@ -414,7 +414,7 @@ def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.
     low = cut
     if progress is not None and n:
         progress(0, n)                  # the pass starts: its rate is timed from here
-    t0, step = 0, 1
+    t0, step = 0, 2
     while t0 < pairs:
         # growing chunks: the first rows' kept subsets raise the cut before most rows are
         # walked (a row's own cut rises only once its heap is full)
