@@ -328,7 +328,7 @@ def _range_window(w, cfg, v_lo, v_hi, progress=None, found=None):
         values, grasps = found
         inside = values >= v_lo
         values, grasps = values[inside], grasps[inside]
-        order = np.lexsort(grasps.T[::-1]) if len(grasps) else np.arange(0)
+        order = subsets.lexicographic(grasps)
         values, grasps = values[order], grasps[order]
     elif _turned(w, cfg):
         values, grasps = subsets.frame_range(w.points, w.frame, w.frame_order, clamps(cfg), spacing, height, measure,
@@ -376,7 +376,7 @@ def top_window(w, cfg, v_hi, progress=None, range_progress=None):
             break
         factor *= 8.0
     if len(values) > beta:
-        top = np.argpartition(values, len(values) - beta - 1)[len(values) - beta - 1:]
+        top = subsets.largest(values, beta + 1)
         keys = np.sort(tie_key(values[top], v_hi / (1 + TIE)))
         if keys[1] == keys[0]:
             v_lo = max(0.0, float(values[top].min()) - 2 * TIE * v_hi)
@@ -385,7 +385,7 @@ def top_window(w, cfg, v_hi, progress=None, range_progress=None):
         values, grasps = values[top], grasps[top]
     # the fill pass's order (first contact, then the walk's: lexicographic), whatever
     # order the heaps and the merges left
-    order = np.lexsort(grasps.T[::-1]) if len(grasps) else np.arange(0)
+    order = subsets.lexicographic(grasps)
     w.subsets, w.values = grasps[order], values[order]
     w.v_lo = float(values.min()) if len(values) else 0.0
     scale = nbins / max(v_hi - w.v_lo, v_hi * TIE)

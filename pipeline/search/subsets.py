@@ -207,7 +207,6 @@ def _walk(x, y, z, slo, shi, blo, bhi, tree, i, nc, spacing2, height2, measure, 
     The last contact is taken from the leaves of ``tree`` that may complete the prefix
     (:func:`_last_contacts`), the others in blocks of consecutive sorted points."""
     n = x.shape[0]
-    nb = blo.shape[0]
     idx = np.empty(nc, dtype=np.int64)
     cur = np.empty(nc, dtype=np.int64)
     first = np.empty(nc, dtype=np.int64)    # the first candidate tried since the level began
@@ -361,6 +360,25 @@ def max_pass(points, nc, spacing, height_ratio, measure, seed):
     return row_max.max()
 
 
+def largest(values, k):
+    """Indices of the ``k`` largest of ``values (m,)`` (all when ``m <= k``), in no order;
+    among values tied at the ``k``-th, which are taken is not fixed."""
+    if len(values) <= k:
+        return np.arange(len(values))
+    return np.argpartition(values, len(values) - k)[len(values) - k:]
+
+
+def kth_largest(values, k):
+    """The ``k``-th largest of ``values (m,)``, ``m >= k``."""
+    return float(np.partition(values, len(values) - k)[len(values) - k])
+
+
+def lexicographic(rows):
+    """The order of ``rows (m, nc)`` by first column, then second, ... (the order the n = 3
+    fill writes its rows in)."""
+    return np.lexsort(rows.T[::-1]) if len(rows) else np.arange(0)
+
+
 def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progress=None, chunk_bytes=2**28):
     """The ``k`` valid ``nc``-subsets of largest measure in ``[cut, v_hi]`` (all of them when
     there are fewer), in no order: the ``k`` largest up to ``v_hi`` whenever ``k`` are found
@@ -376,10 +394,8 @@ def top_pass(points, nc, spacing, height_ratio, measure, k, v_hi, cut=0.0, progr
         Point indices, ascending.
     """
     values, rows, _ = top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, 0.0, cut, progress, chunk_bytes)
-    if len(values) > k:
-        keep = np.argpartition(values, len(values) - k)[len(values) - k:]
-        values, rows = values[keep], rows[keep]
-    return values, rows
+    keep = largest(values, k)
+    return values[keep], rows[keep]
 
 
 def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.0, progress=None, chunk_bytes=2**28):
@@ -425,7 +441,7 @@ def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.
         values = np.concatenate([values] + [heaps[r, :sizes[r]] for r in range(len(sizes))])
         rows = np.concatenate([rows] + [subs[r, :sizes[r]] for r in range(len(sizes))])
         if len(values) >= k:
-            v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+            v_k = kth_largest(values, k)
             keep = values >= v_k - margin
             values, rows = values[keep], rows[keep]
             low = max(low, v_k - margin)
@@ -434,8 +450,7 @@ def top_ties(points, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.
         t0 = t1
     if len(values) < k:
         floor = cut                     # (no row's heap was full: it would hold k)
-    else:
-        v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+    else:                               # (v_k: the last merge's, whose answer this is)
         floor = float(np.nextafter(v_k, np.inf)) if full else v_k - margin
     return values, rows, floor
 
@@ -458,7 +473,7 @@ def range_pass(points, nc, spacing, height_ratio, measure, v_lo, v_hi, guess=409
         if len(values) < k:
             break
         k *= 8
-    lex = np.lexsort(rows.T[::-1]) if len(rows) else np.arange(0)
+    lex = lexicographic(rows)
     return values[lex], rows[lex]
 
 
@@ -641,7 +656,7 @@ def frame_range(points, frame, order, nc, spacing, height_ratio, measure, v_lo, 
                               v_hi * (1 + g), guess=guess, progress=progress)
     values, subs = _own_values(points, order, rows, walked, nc, spacing, height_ratio, measure, v_lo,
                                _kept_below(v_hi))
-    lex = np.lexsort(subs.T[::-1]) if len(subs) else np.arange(0)
+    lex = lexicographic(subs)
     return values[lex], subs[lex]
 
 
@@ -658,10 +673,8 @@ def frame_top(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi,
     """
     values, subs, _ = frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, 0.0, cut,
                                  progress)
-    if len(values) > k:
-        top = np.argpartition(values, len(values) - k)[len(values) - k:]
-        values, subs = values[top], subs[top]
-    return values, subs
+    top = largest(values, k)
+    return values[top], subs[top]
 
 
 def frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi, margin, cut=0.0, progress=None):
@@ -708,7 +721,7 @@ def frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi
         if len(walked) < want:
             return values, subs, cut                    # every subset in the range
         if len(values) >= k:
-            v_k = float(np.partition(values, len(values) - k)[len(values) - k])
+            v_k = kth_largest(values, k)
             if floor <= v_k - margin:
                 break
             # the thin range the dropped ones may hold
@@ -717,8 +730,7 @@ def frame_ties(points, frame, order, nc, spacing, height_ratio, measure, k, v_hi
             v2, s2 = own(thin, thin_v)
             subs, first = np.unique(np.concatenate([subs, s2]), axis=0, return_index=True)
             values = np.concatenate([values, v2])[first]
-            floor = lo + g * abs(lo)
-            break
+            break                                       # (now whole from lo on)
         extra *= 8
     keep = values >= v_k - margin                       # (floor <= v_k - margin)
     return values[keep], subs[keep], max(v_k - margin, cut)
