@@ -39,9 +39,12 @@ solver:
 	@command -v ccx >/dev/null 2>&1 || { (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
 	  apt-get install -y -qq calculix-ccx) >/dev/null 2>&1 || echo "note: calculix-ccx not installed; the sag falls back to the plate and the shell tests skip"; }
 
-# one pytest-xdist worker per core; a test file runs whole on one worker, so its module fixtures run once
+# one pytest-xdist worker per core; a test file runs whole on one worker, so its module fixtures run
+# once, the longest files first (tests/conftest.py, LONGEST_FIRST); then the Ray tests alone (marker
+# ray): their cluster's two nodes share the cores, and beside the other worker they took 5.5 min, alone 2
 test: venv browser solver
-	$(PY) -m pytest -q -n auto --dist loadfile tests
+	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder -m "not ray" tests
+	$(PY) -m pytest -q -m ray tests
 
 nightly: venv
 	@test -n "$(ROOT)" || { echo "usage: make nightly ROOT=folder-of-families [OUT=runs/nightly]"; exit 2; }

@@ -9,6 +9,25 @@ sys.path.insert(0, str(ROOT))
 SHARED = ROOT.parent / "shared"
 
 
+# the longest test files first, seconds in the suite at 1b23c9d (both workers busy, `--durations=0`
+# summed per file): pytest-xdist's loadfile hands whole files out in collection order (`make test`
+# passes --no-loadscope-reorder, else it orders them by their number of tests), so a long file
+# collected late would run alone at the end while the other core idles
+LONGEST_FIRST = (
+    ("test_rerun_keys.py", 199), ("test_real.py", 181), ("test_generations.py", 164), ("test_descent.py", 126),
+    ("test_clamps.py", 116), ("test_clamps_search.py", 114), ("test_faults.py", 113), ("test_matches.py", 110),
+    ("test_pipeline.py", 66), ("test_remesh.py", 48), ("test_fuzz.py", 48), ("test_physics.py", 41),
+    ("test_viewer.py", 39),
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files of :data:`LONGEST_FIRST` first, in its order; the others after them, in
+    their own order, and the tests of a file in theirs (the sort is stable)."""
+    rank = {name: i for i, (name, _) in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 def pytest_configure(config):
     config.addinivalue_line("markers", "ray: runs on a real local Ray cluster (tests/test_ray.py); CI sets "
                                        "SMCOG_REQUIRE_RAY so that a cluster that cannot start fails, not skips")

@@ -1,8 +1,8 @@
 """The house: every module of the pipeline imports only its own layer or the layers below
 it (cli, batch -> run (the stage table and the clamps search around it) -> output -> design -> join -> search -> mesh -> core; the design
 stage's re-check of every placement from the meshes is design -> mesh, with the flow),
-there is no import cycle, and every SQL file but a macro file creates the table it is
-named after."""
+there is no import cycle, every SQL file but a macro file creates the table it is
+named after, and the test files the suite schedules first exist."""
 import ast
 import re
 from pathlib import Path
@@ -108,3 +108,13 @@ def test_every_sql_file_names_the_table_it_creates(path):
     body = "\n".join(ln for ln in text.splitlines() if not ln.strip().startswith("--"))
     assert ";" not in body and not re.search(r"\bcreate\b", body, re.I), f"{name}: one select, no create"
     assert [sql.table_of(str(p.relative_to(sql.SQL_DIR).with_suffix(""))) for p in SQL_FILES].count(table) == 1
+
+
+def test_the_longest_test_files_named_first_exist():
+    """conftest.LONGEST_FIRST schedules the suite; a renamed file would silently drop out."""
+    from conftest import LONGEST_FIRST
+
+    tests = Path(__file__).resolve().parent
+    assert [name for name, _ in LONGEST_FIRST if not (tests / name).is_file()] == []
+    seconds = [s for _, s in LONGEST_FIRST]
+    assert seconds == sorted(seconds, reverse=True), "LONGEST_FIRST is ordered by its seconds"

@@ -6,6 +6,7 @@ from itertools import combinations, product
 from types import SimpleNamespace
 
 import numpy as np
+import pyarrow as pa
 import pytest
 
 from pipeline.core import config
@@ -419,6 +420,53 @@ def test_views_are_the_admissible_labellings_and_only_near_ties_open_them():
         assert len(cand) == _admissible_labellings(p[order[0]], ratio)
         if want is not None:
             assert len(cand) == want
+
+
+def test_view_chunks_cover_the_candidates_and_follow_the_views_per_candidate():
+    from pipeline.search import candidates
+
+    def ranges(n, nc, views_per_candidate):
+        chunks, got = candidates.view_chunks(n, nc), []
+        nxt = next(chunks)
+        while nxt is not None:
+            got.append(nxt)
+            nxt = chunks.send(views_per_candidate * (nxt[1] - nxt[0]))
+        return got
+
+    assert ranges(0, 4, 10) == [(0, 0)]
+    assert ranges(1000, 3, 6) == [(0, 1000)]                       # 3 clamps: one chunk, as before
+    got = ranges(10**6, 6, 43)                                        # step3's plate_b at 6 clamps
+    assert got[0] == (0, candidates.VIEW_FIRST) and got[-1][1] == 10**6
+    assert all(a == b for (_, b), (a, _) in zip(got, got[1:]))       # contiguous, in order
+    assert max((b - a) * 43 for a, b in got) <= candidates.VIEW_ROWS  # a chunk's views stay in the budget
+    assert len(got) < 2 * 43 * 10**6 / candidates.VIEW_ROWS + 2
+    assert max(b - a for a, b in ranges(10**7, 4, 1)) == candidates.VIEW_CHUNK
+
+
+def test_feature_views_in_small_chunks_are_those_of_one_chunk(monkeypatch):
+    """A part's views built a few candidates at a time (chunks sized by the views per
+    candidate so far) are row for row those built at once: near-regular pentagons (40
+    views each) among random grasps (one or two)."""
+    from pipeline.search import candidates
+
+    rng = np.random.default_rng(5)
+    t = 2 * np.pi * np.arange(5) / 5
+    pentagon = 250 * np.column_stack([np.cos(t), np.sin(t), np.zeros(5)])
+    pts = np.concatenate([pentagon + rng.normal(0, 0.01, (5, 3)) if i % 3 == 0 else _grasp(rng, 5)[0]
+                          for i in range(120)])
+    nrm = np.tile([0, 0, 1.0], (len(pts), 1))
+    band = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "nx": nrm[:, 0], "ny": nrm[:, 1], "nz": nrm[:, 2],
+            "face": np.arange(len(pts))}
+    grasps, values = np.arange(len(pts)).reshape(-1, 5), rng.uniform(1.0, 2.0, 120)
+    window = SimpleNamespace(v_max=2.0)
+    cfg = _cfg(5)
+    whole = pa.concat_tables(list(candidates.tables("p", grasps, values, band, window, cfg)[1]))
+    monkeypatch.setattr(candidates, "VIEW_FIRST", 4)
+    monkeypatch.setattr(candidates, "VIEW_ROWS", 100)
+    monkeypatch.setattr(candidates, "VIEW_CHUNK", 16)
+    chunks = list(candidates.tables("p", grasps, values, band, window, cfg)[1])
+    assert len(chunks) > 8 and max(len(set(c.column("candidate").to_pylist())) for c in chunks) <= 16
+    assert whole.num_rows > 1000 and pa.concat_tables(chunks).equals(whole)
 
 
 def _cfg(nc, *more):

@@ -17,7 +17,10 @@ import pyarrow as pa
 from ..core import rule
 from . import features, quality
 
-VIEW_CHUNK = 1 << 18   # candidates whose feature views are built at once
+VIEW_CHUNK = 1 << 18   # candidates whose feature views are built at once, at most
+VIEW_ROWS = 1 << 21    # feature views built at once, about (a 6-clamp view is about 300 bytes, twice:
+                       # the kernel's arrays and the table; step3's plate_b has 43 views per candidate)
+VIEW_FIRST = 1 << 12   # n >= 4: candidates of the first chunk, before their views per candidate are known
 
 
 def _lists(values):
@@ -96,8 +99,8 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
     -------
     candidates : pyarrow.Table
     views : iterator of pyarrow.Table
-        The feature views, :data:`VIEW_CHUNK` candidates at a time (a part's views can
-        outnumber its candidates several times; they are built as they are written).
+        The feature views, a chunk of candidates at a time (a part's views can outnumber
+        its candidates many times; they are built as they are written): :func:`view_chunks`.
     """
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]
@@ -127,18 +130,41 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
     cand.update(feature_columns(sides, angles, h, *further))
 
     def views():
-        for a in range(0, max(n, 1), VIEW_CHUNK):
-            part_order = order[a:a + VIEW_CHUNK]
+        chunks = view_chunks(n, nc)
+        a, b = next(chunks)
+        while True:
+            part_order = order[a:b]
             if nc == 3:
-                vc, vv, vs, va = features.views(pts, nrm, part_order, sides[a:a + VIEW_CHUNK], ratio)
+                vc, vv, vs, va = features.views(pts, nrm, part_order, sides[a:b], ratio)
                 vfurther = ()
             else:
                 vc, vv, vs, vd, vch, va, vh = features.views_n(pts, nrm, part_order, ratio, tol)
                 vfurther = (vd, vch, vh)
+            nxt = chunks.send(len(vc))
             vc = vc + a
             view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
                     "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
             view.update(feature_columns(vs, va, h, *vfurther))
             yield pa.table(view)
+            if nxt is None:
+                return
+            a, b = nxt
 
     return pa.table(cand), views()
+
+
+def view_chunks(n, nc):
+    """The candidate ranges ``[a, b)`` whose feature views are built at once, as a
+    generator that is sent each chunk's view count: about :data:`VIEW_ROWS` views a chunk
+    (from the views per candidate so far), at most :data:`VIEW_CHUNK` candidates; 3 clamps
+    start at the most, n >= 4 at :data:`VIEW_FIRST`. After the last range it yields None.
+    One range, ``[0, 0)``, when there are no candidates."""
+    a, size, views = 0, VIEW_CHUNK if nc == 3 else VIEW_FIRST, 0
+    while True:
+        b = min(n, a + size)
+        views += yield a, b
+        if b >= n:
+            yield None
+            return
+        a = b
+        size = int(min(VIEW_CHUNK, max(VIEW_FIRST, VIEW_ROWS * a // max(views, 1))))
