@@ -74,7 +74,17 @@ def _placements(doc):
 
 def _families(only):
     """``(label, (parts, config, sets))`` of :data:`FAMILIES`, those of ``only`` when given,
-    each whose parts folder is here."""
+    each whose parts folder is here.
+
+    Raises
+    ------
+    SystemExit
+        ``only`` names a label that is not one of :data:`FAMILIES` (they are listed).
+    """
+    unknown = sorted(set(only or ()) - set(FAMILIES))
+    if unknown:
+        raise SystemExit(f"--family {', '.join(unknown)}: no such family; the families are "
+                         + ", ".join(repr(k) for k in FAMILIES))
     for label, family in FAMILIES.items():
         if only and label not in only:
             continue

@@ -33,6 +33,18 @@ def test_full_join_equals_brute_force(tmp_path, bins):
     assert con.execute("select count(*) from matches where match_view <> 0").fetchone()[0] > 0
 
 
+def test_reference_groups_are_numbered_in_the_order_of_their_bins(tmp_path):
+    """03_refs: the references of a part that reach the same bins share one group_id, and
+    the ids are 1, 2, ... in the order of (part, from_0, to_0, from_1, to_1, from_2, to_2)."""
+    rng = np.random.default_rng(7)
+    *_, con, _, _ = join_and_brute_force(family(rng), rng, _cfg("matches.mode=full"), tmp_path, q_decimals=3)
+    keys = ["part", "from_0", "to_0", "from_1", "to_1", "from_2", "to_2"]
+    rows = con.execute(f"select {', '.join(keys)}, group_id from refs").fetchall()
+    want = {k: i + 1 for i, k in enumerate(sorted({r[:-1] for r in rows}))}
+    assert len(rows) > len(want) > 200, "some groups should hold several references"
+    assert all(r[-1] == want[r[:-1]] for r in rows)
+
+
 def test_full_join_on_a_flat_family(tmp_path):
     """Every axis is the sheet normal, so every axis test passes and each grasp's range
     holds many near-identical members: the case that made the old join explode."""
