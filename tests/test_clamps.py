@@ -422,18 +422,16 @@ def test_views_are_the_admissible_labellings_and_only_near_ties_open_them():
             assert len(cand) == want
 
 
-def test_view_chunks_cover_the_candidates_and_follow_the_views_per_candidate():
+def test_view_chunk_covers_the_candidates_and_follows_the_views_per_candidate():
     from pipeline.search import candidates
 
     def ranges(n, nc, views_per_candidate):
-        chunks, got = candidates.view_chunks(n, nc), []
-        nxt = next(chunks)
-        while nxt is not None:
-            got.append(nxt)
-            nxt = chunks.send(views_per_candidate * (nxt[1] - nxt[0]))
+        a, got = 0, []
+        while a < n:
+            got.append((a, min(n, a + candidates.view_chunk(nc, a, views_per_candidate * a))))
+            a = got[-1][1]
         return got
 
-    assert ranges(0, 4, 10) == [(0, 0)]
     assert ranges(1000, 3, 6) == [(0, 1000)]                       # 3 clamps: one chunk, as before
     got = ranges(10**6, 6, 43)                                        # step3's plate_b at 6 clamps
     assert got[0] == (0, candidates.VIEW_FIRST) and got[-1][1] == 10**6
@@ -467,6 +465,8 @@ def test_feature_views_in_small_chunks_are_those_of_one_chunk(monkeypatch):
     chunks = list(candidates.tables("p", grasps, values, band, window, cfg)[1])
     assert len(chunks) > 8 and max(len(set(c.column("candidate").to_pylist())) for c in chunks) <= 16
     assert whole.num_rows > 1000 and pa.concat_tables(chunks).equals(whole)
+    none = list(candidates.tables("p", grasps[:0], values[:0], band, window, cfg)[1])
+    assert len(none) == 1 and none[0].num_rows == 0 and none[0].schema == whole.schema
 
 
 def _cfg(nc, *more):

@@ -100,7 +100,7 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
     candidates : pyarrow.Table
     views : iterator of pyarrow.Table
         The feature views, a chunk of candidates at a time (a part's views can outnumber
-        its candidates many times; they are built as they are written): :func:`view_chunks`.
+        its candidates many times; they are built as they are written): :func:`view_chunk`.
     """
     rank = np.lexsort((np.arange(len(values)), -values))
     values = values[rank]
@@ -130,9 +130,9 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
     cand.update(feature_columns(sides, angles, h, *further))
 
     def views():
-        chunks = view_chunks(n, nc)
-        a, b = next(chunks)
+        a, built = 0, 0
         while True:
+            b = min(n, a + view_chunk(nc, a, built))
             part_order = order[a:b]
             if nc == 3:
                 vc, vv, vs, va = features.views(pts, nrm, part_order, sides[a:b], ratio)
@@ -140,31 +140,26 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
             else:
                 vc, vv, vs, vd, vch, va, vh = features.views_n(pts, nrm, part_order, ratio, tol)
                 vfurther = (vd, vch, vh)
-            nxt = chunks.send(len(vc))
+            built += len(vc)
             vc = vc + a
             view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
                     "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
             view.update(feature_columns(vs, va, h, *vfurther))
             yield pa.table(view)
-            if nxt is None:
+            if b >= n:          # (one empty chunk when there are no candidates)
                 return
-            a, b = nxt
+            a = b
 
     return pa.table(cand), views()
 
 
-def view_chunks(n, nc):
-    """The candidate ranges ``[a, b)`` whose feature views are built at once, as a
-    generator that is sent each chunk's view count: about :data:`VIEW_ROWS` views a chunk
-    (from the views per candidate so far), at most :data:`VIEW_CHUNK` candidates; 3 clamps
-    start at the most, n >= 4 at :data:`VIEW_FIRST`. After the last range it yields None.
-    One range, ``[0, 0)``, when there are no candidates."""
-    a, size, views = 0, VIEW_CHUNK if nc == 3 else VIEW_FIRST, 0
-    while True:
-        b = min(n, a + size)
-        views += yield a, b
-        if b >= n:
-            yield None
-            return
-        a = b
-        size = int(min(VIEW_CHUNK, max(VIEW_FIRST, VIEW_ROWS * a // max(views, 1))))
+def view_chunk(nc, done, views):
+    """How many candidates the next chunk of feature views takes, after ``done`` candidates
+    that had ``views`` views: :data:`VIEW_CHUNK` for 3 clamps (at most 6 views each); for
+    n >= 4 :data:`VIEW_FIRST` first, then about :data:`VIEW_ROWS` views at the views per
+    candidate so far, between :data:`VIEW_FIRST` and :data:`VIEW_CHUNK` candidates."""
+    if nc == 3:
+        return VIEW_CHUNK
+    if done == 0:
+        return VIEW_FIRST
+    return int(min(VIEW_CHUNK, max(VIEW_FIRST, VIEW_ROWS * done // max(views, 1))))
