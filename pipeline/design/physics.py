@@ -44,8 +44,9 @@ from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
+from ..core.child import Workers
 from ..core.geometry import face_geometry, placed_errors
-from . import shell
+from . import remesh, shell
 
 G = 9.80665                 # m/s^2
 RANK_TOL = 1e-9             # relative singular value below which wrenches do not span a direction
@@ -463,10 +464,12 @@ class Evaluator:
             gravity = -np.asarray(transform, float)[:3, :3][2]    # the gripper's -z in part coordinates
             solves[key] = (part, sh, points, faces, gravity)
         out = {}
-        with ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
+        # the remeshes run in gmsh children kept from one placement to the next (one per thread)
+        with Workers(remesh.MODULE) as meshers, \
+                ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
             # a part whose remesh did not serve once is not remeshed again (self.not_graded)
             futures = {key: pool.submit(shell.graded_sag, part, self.cfg, sh.thickness, points, faces, gravity,
-                                        self.workdir, sh, self.not_graded.get(part.name)) if graded else
+                                        self.workdir, sh, self.not_graded.get(part.name), meshers) if graded else
                        pool.submit(sh.sag, points, faces, gravity, self.workdir)
                        for key, (part, sh, points, faces, gravity) in solves.items()}
             for key, fut in futures.items():

@@ -27,7 +27,11 @@ about 1,200, its solve 3-4x faster, the sag within the refinement check.
 The meshing runs in a child process (``python -m pipeline.design.remesh in.npz out.npz``,
 :func:`pipeline.core.child.run_module`), as the CAD mesher does, so that gmsh failing, crashing or hanging on a strange surface
 costs that placement its remesh (:class:`RemeshError`; the shell then uses the part's own
-triangulation and says so), not the run.
+triangulation and says so), not the run. A design's placements are remeshed by
+:class:`pipeline.core.child.Workers` (``workers``): one such child per thread, kept for
+the next placement, so Python, numpy and gmsh start once (0.2 s of a 0.45 s remesh on a
+4,500-triangle plate), not per placement; a placement that crashes or hangs its child still
+costs that placement alone.
 """
 import math
 import subprocess
@@ -37,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.child import run_module
+from ..core.child import SERVE, run_module, serve
 from ..core.geometry import edges, face_geometry
 from ..mesh.cad import triangles
 
@@ -48,6 +52,7 @@ RAMP = 2.0                   # h reaches h at 2 r + RAMP h from a contact
 CURVATURE_ELEMENTS = 12      # and no more than 2 pi R / this where the sheet curves with radius R
 COARSEN = 4.0                # remesh only a part with this x fewest_triangles or more
 AREA_TOL = 0.02              # the remesh's area must be the part's within this fraction
+MODULE = "pipeline.design.remesh"   # the child process: python -m MODULE (its Workers: Workers(MODULE))
 TIMEOUT_S = 60.0             # gmsh's time limit (s), or physics.solver_timeout_s when shorter
 
 
@@ -112,9 +117,10 @@ def size_expression(points, h_pad, h, pad_radius):
     return f"Max({h_pad!r},Min({h!r},{ramp}))"
 
 
-def graded(vertices, faces, points, cfg, workdir=None, timeout=None):
+def graded(vertices, faces, points, cfg, workdir=None, timeout=None, workers=None):
     """The graded mesh of a part's surface ``vertices (v, 3), faces (f, 3)`` for pads at
-    ``points (n, 3)`` (part coordinates).
+    ``points (n, 3)`` (part coordinates), meshed in a child process: one of ``workers``
+    (:class:`pipeline.core.child.Workers` of this module), else a new one.
 
     Returns
     -------
@@ -141,7 +147,8 @@ def graded(vertices, faces, points, cfg, workdir=None, timeout=None):
         np.savez(src, vertices=np.asarray(vertices, float), faces=np.asarray(faces, np.int64),
                  points=np.asarray(points, float), sizes=np.array([h_pad, h, r]))
         try:
-            why = run_module("pipeline.design.remesh", [src, dst], timeout, dst)
+            why = (workers.run([src, dst], timeout, dst) if workers is not None
+                   else run_module(MODULE, [src, dst], timeout, dst))
         except subprocess.TimeoutExpired:
             raise RemeshError(f"gmsh passed its time limit of {timeout:g} s (remesh.TIMEOUT_S, or "
                               "physics.solver_timeout_s when shorter)") from None
@@ -197,6 +204,9 @@ def _child(src, dst):
 
 
 if __name__ == "__main__":
+    if sys.argv[1:] == [SERVE]:       # a Worker's child: one surface after another
+        serve(_child)
+        sys.exit(0)
     try:
         _child(sys.argv[1], sys.argv[2])
     except Exception as e:  # the parent reports the last stderr line

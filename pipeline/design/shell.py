@@ -279,9 +279,9 @@ class Shell:
                 "mesh": f"the part's triangulation ({len(self.elements)} elements)"}
 
 
-def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=None, not_graded=None):
-    """:meth:`Shell.sag` of one placement on its graded mesh (:mod:`pipeline.design.remesh`),
-    ``points (n, 3)`` on part ``faces (n,)``.
+def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=None, not_graded=None, workers=None):
+    """:meth:`Shell.sag` of one placement on its graded mesh (:mod:`pipeline.design.remesh`,
+    meshed by one of ``workers`` when given), ``points (n, 3)`` on part ``faces (n,)``.
 
     The graded mesh only coarsens. The sag is the part's own triangulation's (``own``, its
     :class:`Shell`, built here when None) where the part's triangulation is not
@@ -299,7 +299,7 @@ def graded_sag(part, cfg, thickness, points, faces, gravity, workdir=None, own=N
             why = f"it is not finer than needed (a graded mesh holds {fewest:.0f} triangles or more)"
     if why is None:
         try:
-            v, f, info = remesh.graded(part.vertices, part.faces, points, cfg, workdir)
+            v, f, info = remesh.graded(part.vertices, part.faces, points, cfg, workdir, workers=workers)
         except remesh.RemeshError as e:
             why = str(e)
         else:

@@ -1,0 +1,87 @@
+"""Workers (pipeline.core.child): one child process runs job after job with run_module's
+answers; a job that fails, crashes or hangs its child costs that job alone; what the
+library prints cannot break an answer. And the remesh through a worker is the remesh of
+a fresh child."""
+import os
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+
+from pipeline.core import child, config
+from pipeline.design import remesh
+
+from test_physics import square
+
+JOBS = "tests.child_jobs"
+
+
+def _run(workers, what, path, timeout=30.0):
+    return workers.run([what, path], timeout, path)
+
+
+def test_one_child_runs_job_after_job(tmp_path):
+    with child.Workers(JOBS) as w:
+        for k in range(3):
+            assert _run(w, "write", tmp_path / f"{k}.txt") is None
+        assert w.started == 1
+    pids = {(tmp_path / f"{k}.txt").read_text().split()[-1] for k in range(3)}
+    assert len(pids) == 1
+
+
+def test_a_failed_job_gives_its_error_and_the_child_goes_on(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert _run(w, "fail", tmp_path / "a.txt") == "ValueError: no job for a.txt"
+        assert _run(w, "write", tmp_path / "b.txt") is None
+        assert w.started == 1
+
+
+def test_a_job_that_crashes_its_child_costs_that_job_alone(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert _run(w, "crash", tmp_path / "a.txt") == "exit status 3"
+        assert _run(w, "write", tmp_path / "b.txt") is None
+        assert w.started == 2
+
+
+def test_a_job_past_its_time_limit_is_killed_and_the_next_gets_a_new_child(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert _run(w, "write", tmp_path / "a.txt") is None
+        with pytest.raises(subprocess.TimeoutExpired):
+            _run(w, "hang", tmp_path / "b.txt", timeout=0.5)
+        assert _run(w, "write", tmp_path / "c.txt") is None
+        assert w.started == 2
+
+
+def test_a_child_killed_while_idle_is_replaced(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert _run(w, "write", tmp_path / "a.txt") is None
+        os.kill(int((tmp_path / "a.txt").read_text().split()[-1]), signal.SIGKILL)
+        assert _run(w, "write", tmp_path / "b.txt") is None
+        assert w.started == 2
+
+
+def test_what_a_job_prints_does_not_break_its_answer(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert _run(w, "print", tmp_path / "a.txt") is None
+        assert _run(w, "fail", tmp_path / "b.txt") == "ValueError: no job for b.txt"
+        assert w.started == 1
+
+
+def test_a_job_that_writes_nothing_says_so(tmp_path):
+    with child.Workers(JOBS) as w:
+        assert w.run(["write", tmp_path / "a.txt"], 30.0, tmp_path / "other.txt") == "it wrote no other.txt"
+
+
+def test_the_remesh_of_a_worker_is_the_remesh_of_a_fresh_child():
+    cfg = config.load()
+    part = square(30, a=600.0)
+    pads = [np.array([[60.0, 60, 0], [540, 60, 0], [300, 540, 0]]),
+            np.array([[60.0, 540, 0], [540, 540, 0], [300, 60, 0]]),
+            np.array([[100.0, 100, 0], [500, 300, 0], [100, 500, 0]])]
+    with child.Workers(remesh.MODULE) as w:
+        kept = [remesh.graded(part.vertices, part.faces, p, cfg, workers=w) for p in pads]
+        assert w.started == 1
+    for p, (v, f, info) in zip(pads, kept):
+        v1, f1, info1 = remesh.graded(part.vertices, part.faces, p, cfg)
+        assert np.array_equal(v, v1) and np.array_equal(f, f1) and info == info1
