@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pipeline.core import config
-from pipeline.join import matches
+from pipeline.join import cover_search, matches
 
 from helpers import best_common, family, join_and_brute_force, split_join
 
@@ -226,9 +226,9 @@ def test_lists_counted_past_4x_the_memory_budget_stop_the_join_before_it_builds_
 @pytest.mark.parametrize("far", [False, True], ids=["common", "none common"])
 def test_bounds_of_the_grasps_that_reach_every_part_give_the_same_worst_table(tmp_path, far):
     """Step 7 for only the grasps whose group reaches every other part (``every_grasp =
-    False``) gives step 8 the same ``worst`` rows as every grasp's bounds, and
-    ``reach_bounds`` then makes the rest: the ``bounds`` table the cover search reads is
-    every grasp's again."""
+    False``) gives step 8 the same ``worst`` rows as every grasp's bounds; and the reach
+    sets the cover search reads (one bitstring per grasp, ``reach_sets``, and ``group_tops``)
+    hold every grasp's bounds: its own part and the parts of its rows, each at its q_max."""
     rng = np.random.default_rng(5)
     fam = family(rng, n_parts=3, per_part=300)
     if far:
@@ -237,10 +237,21 @@ def test_bounds_of_the_grasps_that_reach_every_part_give_the_same_worst_table(tm
     searches = matches.Searches(con, matches.params(_cfg()), lambda m: None, len(fam))
     rows = "select * from {} order by all"
     n_all = searches.bounds()
-    every, worst = con.execute(rows.format("bounds")).fetchall(), con.execute(rows.format("worst")).fetchall()
+    every = con.execute("select part, candidate, match_part, q_max from bounds").fetchall()
+    worst = con.execute(rows.format("worst")).fetchall()
     assert searches.bounds(every_grasp=False) == n_all
     assert con.execute(rows.format("worst")).fetchall() == worst
     some = con.execute("select count(*) from bounds").fetchone()[0]
     assert some < len(every) if far else some <= len(every)
-    searches.reach_bounds()
-    assert con.execute(rows.format("bounds")).fetchall() == every
+    parts = sorted(fam)
+    searches.reach_sets(parts)
+    want = {(p, c): {p} for p, c in con.execute("select part, candidate from refs").fetchall()}
+    for p, c, m, _ in every:
+        want[(p, c)].add(m)
+    got = {(p, c): cover_search.decode(b, parts)
+           for p, c, b in con.execute("select part, candidate, parts::varchar from reach_sets").fetchall()}
+    assert got == want and any(len(v) > 1 for v in got.values())
+    tops = dict(((p, c, parts[b]), q) for p, c, b, q in con.execute(
+        "select s.part, s.candidate, t.bit, t.q_max from reach_sets as s join group_tops as t "
+        "on t.range_id = s.range_id and t.group_id = s.group_id").fetchall())
+    assert all(tops[(p, c, m)] == q for p, c, m, q in every)

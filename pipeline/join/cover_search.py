@@ -6,7 +6,8 @@ reaches every other part and none serves them all, so the design is a cover of s
 grasps. The loop here keeps the best cover of the grasps searched so far, ``k`` grasps
 whose worst is worth ``t`` (:func:`pipeline.core.set_cover.incumbent`), and knows each
 grasp not yet searched from above: it serves at most the parts its group reaches
-(step 7, ``bounds``) and is worth at most its own q (``sql/match/cover_search/open_sets``).
+(``sql/match/cover_search/reach_sets``, one bitstring of parts per grasp) and is worth at
+most its own q (``sql/match/cover_search/open_sets``).
 :func:`pipeline.core.set_cover.still_needed` says which of those could still give a
 cover of fewer grasps or a better worst grasp; they are searched, highest q first, in
 growing batches, until none is left. The cover of the grasps searched is then the
@@ -28,10 +29,20 @@ def _sets(rows):
     return [(frozenset(r[0]), r[1]) for r in rows]
 
 
+def decode(bits, parts):
+    """The parts of a bitstring of ``reach_sets`` (text, bit ``i``: ``parts[i]``)."""
+    return frozenset(p for p, b in zip(parts, bits) if b == "1")
+
+
+def encode(names, parts):
+    """The bitstring (text) of the set ``names`` over ``parts``: :func:`decode`'s inverse."""
+    return "".join("1" if p in names else "0" for p in parts)
+
+
 def run(con, log, searches, search_stats):
     """Search the grasps of table ``refs`` the minimum cover could need (module docstring);
-    tables ``refs``, ``searched``, ``found`` and ``members`` are in ``con``, and ``bounds``
-    once ``searches.reach_bounds()`` has run.
+    tables ``refs``, ``searched``, ``found``, ``ruled_out`` and ``members`` are in ``con``,
+    and ``reach_sets`` and ``group_tops`` once ``searches.reach_sets(parts)`` has run.
 
     Returns
     -------
@@ -40,8 +51,8 @@ def run(con, log, searches, search_stats):
         ``singletons`` ([part, candidate] pairs), ``cover`` (its grasps and worst q).
     """
     t0 = time.perf_counter()
-    searches.reach_bounds()
     parts = [r[0] for r in con.execute("select distinct part from refs order by part").fetchall()]
+    searches.reach_sets(parts)
     if sql.materialise(con, "match/cover_search/seeds"):
         con.execute("create or replace temp table todo as select * from seeds").fetchall()
         search_stats.append(searches.search("each part's best grasp"))
@@ -50,16 +61,18 @@ def run(con, log, searches, search_stats):
         sql.materialise(con, "match/cover_search/seen_sets")
         exact = _sets(con.execute("select parts, worst_q from seen_sets").fetchall())
         k, t = set_cover.incumbent(exact, parts)
-        sql.materialise(con, "match/cover_search/open_sets", {"threshold": t})
-        kinds = {kind: [frozenset(r[0]) for r in con.execute(
-            "select distinct parts from open_sets where kind = $1", [kind]).fetchall()] for kind in ("any", "top")}
+        sql.materialise(con, "match/cover_search/open_sets", {"threshold": t, "parts": parts})
+        kinds = {kind: [decode(r[0], parts) for r in con.execute(
+            "select distinct parts::varchar from open_sets where kind = $1", [kind]).fetchall()]
+                 for kind in ("any", "top")}
         any_needed, top_needed = set_cover.still_needed(exact, kinds["any"], kinds["top"], parts, k, t)
         needed = [("any", sorted(d), -float("inf")) for d in any_needed]
         needed += [("top", sorted(d), above) for d, above in top_needed.items()]
         con.register("needed_rows", pa.table({"kind": [n[0] for n in needed],
-                                              "parts": pa.array([n[1] for n in needed], pa.list_(pa.string())),
+                                              "parts": pa.array([encode(n[1], parts) for n in needed], pa.string()),
                                               "above": pa.array([n[2] for n in needed], pa.float64())}))
-        con.execute("create or replace temp table needed as select * from needed_rows").fetchall()
+        con.execute("create or replace temp table needed as "
+                    "select kind, parts::bit as parts, above from needed_rows").fetchall()
         con.unregister("needed_rows")
         todo = sql.materialise(con, "match/cover_search/cover_todo", {"batch": batch})
         con.execute("create or replace temp table todo as select part, candidate from cover_todo").fetchall()
@@ -74,7 +87,7 @@ def run(con, log, searches, search_stats):
         rounds += 1
     sql.materialise(con, "match/cover_search/singletons")
     singletons = [list(r) for r in con.execute("select part, candidate from singletons order by part").fetchall()]
-    for name in ("seeds", "seen_sets", "open_sets", "needed", "cover_todo", "singletons"):
+    for name in ("seeds", "seen_sets", "reach_sets", "group_tops", "open_sets", "needed", "cover_todo", "singletons"):
         con.execute(f"drop table if exists {name}").fetchall()
     return {"searches": search_stats, "searched": "cover", "best_worst_q": None, "singletons": singletons,
             "cover": {"grasps": k, "worst_q": t, "rounds": rounds, "seconds": time.perf_counter() - t0}}

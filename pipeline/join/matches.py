@@ -531,6 +531,15 @@ def prepare_range(con, feature_files, cfg, ref_bins, log=print):
     return p
 
 
+def sets_of(con, p, parts, range_id):
+    """Tables ``reach_sets`` and ``group_tops`` (``sql/match/cover_search``) of the
+    references in ``con`` (those of range ``range_id`` of a split join; 0 in one process),
+    over the bits of ``parts``."""
+    params = {"parts": list(parts), "range_id": int(range_id)}
+    sql.materialise(con, "match/cover_search/reach_sets", {**params, "cone_deg": p["cone_deg"]})
+    sql.materialise(con, "match/cover_search/group_tops", params)
+
+
 class Searches:
     """The join's searches where its tables are: one DuckDB connection (the whole join in
     one process). :class:`pipeline.cluster.RangeSearches` has the same methods for a join
@@ -540,15 +549,12 @@ class Searches:
 
     def __init__(self, con, p, log, parts):
         self.con, self.p, self.log, self.parts = con, p, log, parts
-        self.bounds_of_all = True     # table bounds holds every grasp's rows (the cover search reads them)
 
     def bounds(self, q_lo=-math.inf, every_grasp=True):
         """Steps 7-8 of the grasps of q at least ``q_lo``: table ``worst``; returns its row
         count. ``every_grasp = False``: step 7 only for the grasps whose group reaches
         every other part (table ``reach``), the only ones that can be in ``worst``, so
-        ``worst`` is the same; :meth:`reach_bounds` then makes the rest before a cover
-        search reads them (40 mixed-size plates: 112 s of bounds for 5.2 million grasps,
-        of which 2,197 reach every other part)."""
+        ``worst`` is the same."""
         self._step_7(q_lo, every_grasp)
         return sql.materialise(self.con, "match/08_worst", {"others": self.parts - 1})
 
@@ -559,7 +565,6 @@ class Searches:
         sql.materialise(self.con, "match/07_bounds",
                         {"tol": p["tol"], "cos_cone": p["cos_cone"], "cone_deg": p["cone_deg"], "pos_tol": p["pos_tol"],
                          "q_lo": q_lo, "every_grasp": every_grasp, "others": self.parts - 1})
-        self.bounds_of_all = every_grasp and q_lo == -math.inf
 
     def q_at(self, k):
         """The ``k``-th highest q of the reference grasps (ties counted), or None when there
@@ -567,11 +572,12 @@ class Searches:
         rows = self.con.execute("select q from refs order by q desc limit 1 offset $1", [k - 1]).fetchall()
         return rows[0][0] if rows else None
 
-    def reach_bounds(self):
-        """Table ``bounds`` (step 7) of every grasp, for the cover search: here already,
-        unless :meth:`bounds` made only some grasps'."""
-        if not self.bounds_of_all:
-            self._step_7(-math.inf, every_grasp=True)
+    def reach_sets(self, parts):
+        """Tables ``reach_sets`` and ``group_tops`` of every grasp, what the cover search
+        knows of a grasp not searched (``parts``: the family's part names, in the order of
+        the bits): one row per grasp, not step 7's row per grasp and part (40 mixed-size
+        plates: 108 million such rows took 124 s and passed the memory limit)."""
+        sets_of(self.con, self.p, parts, 0)
 
     def search(self, what, refute=False):
         """Search the grasps of table ``todo`` (see :func:`search`)."""

@@ -38,9 +38,13 @@ class JoinRange:
         matches.Searches(self.con, self.p, self.log, parts).bounds(q_lo)
         return self.con.table("worst").to_arrow_table()
 
-    def reach_bounds(self):
-        """This range's rows of table ``bounds`` (step 7), the columns the cover search reads."""
-        return self.con.sql("select part, candidate, q, match_part, q_max from bounds").to_arrow_table()
+    def reach_sets(self, parts, range_id):
+        """This range's rows of tables ``reach_sets`` and ``group_tops`` (the cover search's,
+        :func:`pipeline.join.matches.sets_of`), its groups keyed by ``range_id``."""
+        matches.sets_of(self.con, self.p, parts, range_id)
+        # a bitstring crosses Arrow as text (as BIT it would arrive as a BLOB)
+        sets = self.con.sql("select * replace (parts::varchar as parts) from reach_sets").to_arrow_table()
+        return sets, self.con.table("group_tops").to_arrow_table()
 
     def search(self, todo, parts, what, refute=False):
         """Search the grasps ``todo`` (part, candidate) of this range
@@ -74,7 +78,7 @@ class JoinRange:
 class RangeSearches:
     """The driver's side of the split join, with the methods of
     :class:`pipeline.join.matches.Searches`: tables ``range_refs`` (every reference, its q and
-    its range's bin), ``refs`` (a view of it), ``worst``, ``bounds`` (for the cover search),
+    its range's bin), ``refs`` (a view of it), ``worst``, ``reach_sets`` and ``group_tops`` (for the cover search),
     ``todo``, ``found``, ``ruled_out``, ``members``
     (the q of every member found) and ``searched`` are in the driver's ``con``, so the
     bounded mode's loop (:func:`pipeline.join.matches.bounded`) runs there unchanged."""
@@ -118,9 +122,15 @@ class RangeSearches:
                                 [k - 1]).fetchall()
         return rows[0][0] if rows else None
 
-    def reach_bounds(self):
-        """Table ``bounds`` (step 7) of every range, for the cover search."""
-        self._table("bounds", self.cluster.get([a.reach_bounds.remote() for a in self.actors], "matches: bounds"))
+    def reach_sets(self, parts):
+        """Tables ``reach_sets`` and ``group_tops`` of every range, for the cover search (a
+        group is one range's: its key holds the range)."""
+        tables = self.cluster.get([a.reach_sets.remote(list(parts), k) for k, a in enumerate(self.actors)],
+                                  "matches: reach sets")
+        self._table("reach_sets", [t[0] for t in tables])
+        self.con.execute("create or replace temp table reach_sets as "
+                         "select * replace (parts::bit as parts) from reach_sets").fetchall()
+        self._table("group_tops", [t[1] for t in tables])
 
     def _table(self, name, tables):
         import pyarrow as pa
