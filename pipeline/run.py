@@ -311,15 +311,22 @@ def _matches(ctx):
         message = descent.warning(ctx.descent, ctx.cfg)
         if message:
             ctx.warn(message)
+        sql.view_parquet(con, "candidates", store.stage_files(ctx.out, "candidates"))
         if ctx.join.pop("rest", None) and ctx.descent["stopped"] != "common":
-            # none common below the window either: the cover needs every window grasp's matches
+            # none common below the window either: the cover search over the window's
+            # grasps, knowing every grasp searched so far (ranked by physics: every grasp)
             con.execute("alter table matches rename to kept_matches").fetchall()
-            ctx.join["searches"].append(matches.search_the_rest(con, window_files, ctx.cfg, ctx.log, ctx.cluster))
+            if ctx.cfg["cover"]["rank"] == "q":
+                record = matches.cover_the_rest(con, window_files, ctx.cfg, ctx.log, ctx.cluster)
+                ctx.join["searches"] += record["searches"]
+                ctx.join.update(searched="cover", singletons=record["singletons"], cover=record["cover"])
+            else:
+                ctx.join["searches"].append(matches.search_the_rest(con, window_files, ctx.cfg, ctx.log,
+                                                                    ctx.cluster))
+                ctx.join["searched"] = "all"
             matches.drop_work_tables(con)
             con.execute("alter table kept_matches rename to matches").fetchall()
-            ctx.join["searched"] = "all"
-        sql.view_parquet(con, "candidates", store.stage_files(ctx.out, "candidates"))
-        if any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
+        if ctx.join["searched"] != "cover" and any(v["searched"] == "contenders" for v in ctx.descent["levels"]):
             ctx.join["searched"] = "contenders"
     store.write_table(descent.table(ctx.descent), ctx.out / "descent.parquet")
     store.write_table(con.table("matches").arrow(), ctx.out / "matches.parquet")

@@ -152,31 +152,47 @@ def test_a_leaders_earlier_grasps_cannot_match_a_later_levels_candidates(split_r
     assert joined > 0           # the earlier levels had grasps to join
 
 
-def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
-    folder = tmp_path / "unrelated"
+def _unrelated(folder):
     folder.mkdir()
     _corner(folder / "corner.stl")
     v, f = examples.plate(examples.SHAPES["plate_hole"])
     trimesh.Trimesh(v, f, process=False).export(folder / "plate.stl")
+    return folder
+
+
+def _floor_run(folder, out, *sets):
     # one face of the corner holds grasps of up to 4/6 of its best: above 0.75 of Q_max
     # every grasp spans two or three faces, which no flat plate matches
-    proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(tmp_path / "r"),
+    return subprocess.run([sys.executable, "-m", "pipeline", "run", str(folder), "--out", str(out),
                            "--set", "descent.q_floor=0.75", "--set", "candidates.min_clamp_spacing=20",
-                            "--set", "report.figures=false", "--set", "physics.sag_model=plate"],
+                           "--set", "report.figures=false", "--set", "physics.sag_model=plate",
+                           *[a for kv in sets for a in ("--set", kv)]],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_no_common_grasp_ends_at_the_floor_with_exit_3(tmp_path):
+    folder = _unrelated(tmp_path / "unrelated")
+    proc = _floor_run(folder, tmp_path / "r")
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "none common down to the floor" in proc.stdout
     assert "no grasp common to all parts down to Q =" in proc.stderr and "(the floor," in proc.stderr
     result = json.loads((tmp_path / "r" / "run.json").read_text())
     assert result["descent"]["stopped"] == "floor" and result["descent"]["leader"] == "corner"
     assert result["descent"]["lowest_q"] >= 0.75 * result["window"]["q_max"]
-    # none common below the window either: the join searched the window's other grasps
-    # after the descent, so the cover chose from every window grasp and the leader's
+    # none common below the window either: the cover search chose the window's grasps the
+    # minimum cover could need, knowing those searched before and the leader's, so the
+    # cover chose from fewer than every window grasp and the leader's, and it is the
+    # cover of a search of every grasp (matches.mode = full)
     d = result["descent"]
-    assert result["matches_searched"] == "all"
+    assert result["matches_searched"] == "cover"
     below = {p: sum(lvl["candidates"][p] for lvl in d["levels"]) for p in result["candidates"]}
     every = sum(result["candidates"].values()) - sum(below.values()) + below[d["leader"]]
-    assert pq.read_table(tmp_path / "r" / "cover.parquet").num_rows == every
+    assert pq.read_table(tmp_path / "r" / "cover.parquet").num_rows < every
+    full = _floor_run(folder, tmp_path / "full", "matches.mode=full")
+    assert full.returncode == 3, full.stderr[-2000:]
+    designs = [json.loads((tmp_path / r / "design.json").read_text()) for r in ("r", "full")]
+    assert [len(doc["grasps"]) for doc in designs] == [len(designs[1]["grasps"])] * 2
+    assert min(g["worst_q"] for g in designs[0]["grasps"]) == min(g["worst_q"] for g in designs[1]["grasps"])
 
 
 def test_a_spent_time_budget_says_so(flange_family, tmp_path):

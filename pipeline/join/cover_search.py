@@ -40,7 +40,10 @@ def encode(names, parts):
 
 
 def run(con, log, searches, search_stats):
-    """Search the grasps of table ``refs`` the minimum cover could need (module docstring);
+    """Search the grasps of table ``refs`` the minimum cover could need (module docstring),
+    knowing those of table ``known_grasps`` exactly when it is there (after a descent,
+    :func:`pipeline.join.matches.cover_the_rest`: grasps searched before, with their parts
+    and worst-part q);
     tables ``refs``, ``searched``, ``found``, ``ruled_out`` and ``members`` are in ``con``,
     and ``reach_sets`` and ``group_tops`` once ``searches.reach_sets(parts)`` has run.
 
@@ -51,6 +54,8 @@ def run(con, log, searches, search_stats):
         ``singletons`` ([part, candidate] pairs), ``cover`` (its grasps and worst q).
     """
     t0 = time.perf_counter()
+    con.execute("create temp table if not exists known_grasps "
+                "(part varchar, candidate bigint, parts varchar[], worst_q double)").fetchall()
     parts = [r[0] for r in con.execute("select distinct part from refs order by part").fetchall()]
     searches.reach_sets(parts)
     if sql.materialise(con, "match/cover_search/seeds"):
@@ -59,7 +64,8 @@ def run(con, log, searches, search_stats):
     batch, rounds = 4096, 0
     while True:
         sql.materialise(con, "match/cover_search/seen_sets")
-        exact = _sets(con.execute("select parts, worst_q from seen_sets").fetchall())
+        exact = _sets(con.execute("select parts, worst_q from seen_sets union all "
+                                  "select parts, worst_q from known_grasps").fetchall())
         k, t = set_cover.incumbent(exact, parts)
         sql.materialise(con, "match/cover_search/open_sets", {"threshold": t, "parts": parts})
         kinds = {kind: [decode(r[0], parts) for r in con.execute(
@@ -87,7 +93,8 @@ def run(con, log, searches, search_stats):
         rounds += 1
     sql.materialise(con, "match/cover_search/singletons")
     singletons = [list(r) for r in con.execute("select part, candidate from singletons order by part").fetchall()]
-    for name in ("seeds", "seen_sets", "reach_sets", "group_tops", "open_sets", "needed", "cover_todo", "singletons"):
+    for name in ("seeds", "seen_sets", "known_grasps", "reach_sets", "group_tops", "open_sets", "needed", "cover_todo",
+                 "singletons"):
         con.execute(f"drop table if exists {name}").fetchall()
     return {"searches": search_stats, "searched": "cover", "best_worst_q": None, "singletons": singletons,
             "cover": {"grasps": k, "worst_q": t, "rounds": rounds, "seconds": time.perf_counter() - t0}}

@@ -651,6 +651,26 @@ def no_common_search(cfg, descent_follows):
     return "cover" if cfg["cover"]["rank"] == "q" else "all"
 
 
+def cover_the_rest(con, feature_files, cfg, log=print, cluster=None):
+    """After a descent that found no common grasp either (``no_common = "later"``), with the
+    cover ranked by q: the cover search (:mod:`pipeline.join.cover_search`) over the
+    window's join (``feature_files``), which knows exactly every grasp table
+    ``kept_matches`` has rows for (the window's grasps searched before the descent and
+    the descent's own: table ``known_grasps``) and searches only the window's grasps that could still
+    change the minimum cover, not every one (:func:`search_the_rest`). Their best matches
+    are appended to ``kept_matches``. Returns the search's record (``searched`` =
+    ``"cover"``, ``singletons``)."""
+    searches = _searches(con, feature_files, cfg, params(cfg), log, cluster)
+    sql.materialise(con, "match/cover_search/known_grasps")
+    con.execute("insert into searched select k.part, k.candidate from known_grasps as k "
+                "semi join refs as r on r.part = k.part and r.candidate = k.candidate").fetchall()
+    record = cover_search.run(con, log, searches, [])
+    searches.matches()
+    con.execute("insert into kept_matches select * from matches").fetchall()
+    con.execute("drop table matches").fetchall()
+    return record
+
+
 def search_the_rest(con, feature_files, cfg, log=print, cluster=None):
     """After a descent that found no common grasp either (``no_common = "later"``): search
     every grasp of the window's join (``feature_files``) that table ``kept_matches`` has
