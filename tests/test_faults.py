@@ -131,6 +131,7 @@ def test_the_join_memory_budget_leaves_out_what_the_process_holds():
     held = sql.resident_gib()
     assert held > 0.25
     con = sql.connect(memory_gib=held + 2.0)
-    assert 1.85 <= _duckdb_limit_gib(con) <= 2.0      # DuckDB shows one decimal
+    want = (held + 2.0) * (1 - sql.UNTRACKED) - held   # the rest, less what DuckDB allocates past its limit
+    assert want - 0.1 <= _duckdb_limit_gib(con) <= want + 0.05      # DuckDB shows one decimal
     assert sql.duckdb_limit_gib(4.0, 3.9) == 1.0      # never below a quarter of the budget
     del ballast

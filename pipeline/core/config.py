@@ -98,8 +98,9 @@ SCHEMA = (
     _k("matches.bins_per_range", 4, "int", "side bins per tolerance range: finer groups, more sub-cells per group",
        "candidates matches", lo=2, hi=16),
     _k("matches.memory_gib", 4.0, "float", "the join's memory budget: DuckDB may use what the process does not "
-       "already hold (at least a quarter of it); past it the join spills to `<run>/.spill`, and when that is not "
-       "enough the run stops with exit 6", "matches", lo=0, lo_open=True),
+       "already hold, less a tenth of the budget for what DuckDB allocates past its limit (at least a quarter of "
+       "it); past it the join spills to `<run>/.spill`, and when that is not enough the run stops with exit 6",
+       "matches", lo=0, lo_open=True),
     _k("matches.position_tolerance_mm", 15.0, "float", "every contact within this of its partner after the best "
        "rigid alignment (Kabsch), enforced exactly by the join: the pad radius, so each pad still covers its contact "
        "(0: off, the paper's distance-only rule, `paper.toml`)", "matches", lo=0),

@@ -45,11 +45,17 @@ def resident_gib():
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**30
 
 
+UNTRACKED = 0.1    # of the budget, kept from DuckDB's limit: what it allocates past its limit and
+                   # the Arrow results the stage takes from it (40 plates: 0.2-0.45 GiB over a
+                   # 3.76 GiB limit, peak RSS 4.04-4.20 GiB of matches.memory_gib = 4)
+
+
 def duckdb_limit_gib(memory_gib, held_gib):
     """DuckDB's memory limit for a process that holds ``held_gib`` and may use
-    ``memory_gib`` in all: the rest, and at least a quarter of ``memory_gib`` (so a join
-    still runs, and spills, in a process that already holds nearly all of it)."""
-    return max(float(memory_gib) - float(held_gib), float(memory_gib) / 4)
+    ``memory_gib`` in all: the rest less :data:`UNTRACKED` of the budget, and at least a
+    quarter of ``memory_gib`` (so a join still runs, and spills, in a process that already
+    holds nearly all of it)."""
+    return max(float(memory_gib) * (1 - UNTRACKED) - float(held_gib), float(memory_gib) / 4)
 
 
 def connect(threads=None, memory_gib=None, spill_dir=None):
