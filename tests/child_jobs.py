@@ -1,12 +1,15 @@
 """Jobs for the workers of ``tests/test_child.py`` (``python -m tests.child_jobs --serve``):
 each writes its file, or fails, crashes, hangs or prints on stdout, as its first argument
-says."""
+says (with ``CHILD_JOBS_CHATTER`` set it prints as it is imported, before it serves)."""
 import os
 import sys
 import time
 from pathlib import Path
 
 from pipeline.core.child import SERVE, serve
+
+if os.environ.get("CHILD_JOBS_CHATTER"):      # a library that prints as it is imported
+    print("chatter at import", flush=True)
 
 
 def job(what, path):

@@ -68,6 +68,14 @@ def test_what_a_job_prints_does_not_break_its_answer(tmp_path):
         assert w.started == 1
 
 
+def test_a_child_that_prints_before_it_serves_fails_the_job_and_does_not_hang(tmp_path, monkeypatch):
+    monkeypatch.setenv("CHILD_JOBS_CHATTER", "1")
+    with child.Workers(JOBS) as w:
+        why = _run(w, "write", tmp_path / "a.txt", timeout=30.0)
+    assert why == "the child answered 'chatter at import', not 'started'"
+    assert not (tmp_path / "a.txt").exists()
+
+
 def test_a_job_that_writes_nothing_says_so(tmp_path):
     with child.Workers(JOBS) as w:
         assert w.run(["write", tmp_path / "a.txt"], 30.0, tmp_path / "other.txt") == "it wrote no other.txt"

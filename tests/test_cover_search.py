@@ -89,3 +89,25 @@ def test_within_against_brute_force():
         want = any(frozenset().union(*c) >= residual
                    for r in range(0, min(limit, len(elements)) + 1) for c in itertools.combinations(elements, r))
         assert set_cover.within(residual, elements, limit) == want, (residual, elements, limit)
+
+
+def test_a_known_grasp_is_seen_with_its_whole_set_only():
+    """After a descent (``matches.cover_the_rest``) a grasp searched before is in ``searched``
+    with no ``found`` rows: seen_sets must not take it for a grasp that serves its own part
+    alone at its own q (that set would raise the incumbent's worst q and leave out a grasp
+    the best cover needs); known_grasps gives it, whole."""
+    import duckdb
+
+    from pipeline.core import sql
+
+    con = duckdb.connect()
+    con.execute("create temp table refs as select * from (values ('a', 1, 0.9::double), ('b', 1, 0.8::double)) "
+                "t(part, candidate, q)")
+    con.execute("create temp table searched as select * from (values ('a', 1), ('b', 1)) t(part, candidate)")
+    con.execute("create temp table found as select 'b' as part, 1::bigint as candidate, 'c' as match_part, "
+                "7::bigint as member_order")
+    con.execute("create temp table members as select 'c' as part, 7::bigint as member_order, 0.7::double as q")
+    con.execute("create temp table known_grasps as select 'a' as part, 1::bigint as candidate, "
+                "['a', 'b'] as parts, 0.3::double as worst_q")
+    sql.materialise(con, "match/cover_search/seen_sets")
+    assert con.execute("select part, candidate, parts, worst_q from seen_sets").fetchall() == [("b", 1, ["b", "c"], 0.7)]

@@ -142,7 +142,13 @@ class Worker:
             except OSError:             # (a broken pipe) it ended before the job reached it
                 pass
             said = self._line(deadline, timeout)
-            if said == "started\n" or attempt == 1:
+            if said == "started\n":
+                break
+            if said:                    # not the protocol (it printed before serve began): no job runs there
+                self._proc.kill()
+                self._gone()
+                return f"the child answered {said.strip()[:80]!r}, not 'started'"
+            if attempt == 1:
                 break
             self._gone()                # it ended before it took the job: a new child takes it
         answer = self._line(deadline, timeout) if said == "started\n" else said
