@@ -316,14 +316,9 @@ def _matches(ctx):
             # none common below the window either: the cover search over the window's
             # grasps, knowing every grasp searched so far (ranked by physics: every grasp)
             con.execute("alter table matches rename to kept_matches").fetchall()
-            if ctx.cfg["cover"]["rank"] == "q":
-                record = matches.cover_the_rest(con, window_files, ctx.cfg, ctx.log, ctx.cluster)
-                ctx.join["searches"] += record["searches"]
-                ctx.join.update(searched="cover", singletons=record["singletons"], cover=record["cover"])
-            else:
-                ctx.join["searches"].append(matches.search_the_rest(con, window_files, ctx.cfg, ctx.log,
-                                                                    ctx.cluster))
-                ctx.join["searched"] = "all"
+            record = matches.search_the_rest(con, window_files, ctx.cfg, ctx.log, ctx.cluster)
+            ctx.join["searches"] += record.pop("searches")
+            ctx.join.update(record)
             matches.drop_work_tables(con)
             con.execute("alter table kept_matches rename to matches").fetchall()
         if ctx.join["searched"] != "cover" and any(v["searched"] == "contenders" for v in ctx.descent["levels"]):

@@ -92,7 +92,7 @@ def test_within_against_brute_force():
 
 
 def test_a_known_grasp_is_seen_with_its_whole_set_only():
-    """After a descent (``matches.cover_the_rest``) a grasp searched before is in ``searched``
+    """After a descent (``matches.search_the_rest``) a grasp searched before is in ``searched``
     with no ``found`` rows: seen_sets must not take it for a grasp that serves its own part
     alone at its own q (that set would raise the incumbent's worst q and leave out a grasp
     the best cover needs); known_grasps gives it, whole."""

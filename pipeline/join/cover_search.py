@@ -42,7 +42,7 @@ def encode(names, parts):
 def run(con, log, searches, search_stats):
     """Search the grasps of table ``refs`` the minimum cover could need (module docstring),
     knowing those of table ``known_grasps`` exactly when it is there (after a descent,
-    :func:`pipeline.join.matches.cover_the_rest`: grasps searched before, with their parts
+    :func:`pipeline.join.matches.search_the_rest`: grasps searched before, with their parts
     and worst-part q);
     tables ``refs``, ``searched``, ``found``, ``ruled_out`` and ``members`` are in ``con``,
     and ``reach_sets`` and ``group_tops`` once ``searches.reach_sets(parts)`` has run.

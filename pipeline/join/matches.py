@@ -74,7 +74,8 @@ Two modes (``matches.mode``):
   the grasps the cover could choose. When no grasp is common to all parts, the cover
   search (:mod:`pipeline.join.cover_search`) searches the grasps the minimum cover could
   need; with the descent to follow, nothing more until the descent has found no common
-  grasp either (:func:`search_the_rest`: then every grasp, as in ``full``).
+  grasp either (:func:`search_the_rest`: then the cover search, knowing every grasp
+  searched before, or with a physics rank every grasp, as in ``full``).
 * ``full``: every grasp is searched; ``matches`` holds every candidate's best match in
   every other part, for ad-hoc SQL.
 
@@ -651,39 +652,40 @@ def no_common_search(cfg, descent_follows):
     return "cover" if cfg["cover"]["rank"] == "q" else "all"
 
 
-def cover_the_rest(con, feature_files, cfg, log=print, cluster=None):
-    """After a descent that found no common grasp either (``no_common = "later"``), with the
-    cover ranked by q: the cover search (:mod:`pipeline.join.cover_search`) over the
-    window's join (``feature_files``), which knows exactly every grasp table
-    ``kept_matches`` has rows for (the window's grasps searched before the descent and
-    the descent's own: table ``known_grasps``) and searches only the window's grasps that could still
-    change the minimum cover, not every one (:func:`search_the_rest`). Their best matches
-    are appended to ``kept_matches``. Returns the search's record (``searched`` =
-    ``"cover"``, ``singletons``)."""
+def search_the_rest(con, feature_files, cfg, log=print, cluster=None):
+    """After a descent that found no common grasp either (``no_common = "later"``): over
+    the window's join (``feature_files``), what a join with no descent to follow does
+    (:func:`no_common_search`), and append the best matches it finds to table
+    ``kept_matches``:
+
+    * ``"cover"`` (the cover ranked by q): the cover search (:mod:`pipeline.join.cover_search`),
+      which knows exactly every grasp ``kept_matches`` has rows for (the window's grasps
+      searched before the descent and the descent's own: table ``known_grasps``) and
+      searches only the window's grasps that could still change the minimum cover;
+    * ``"all"``: every window grasp ``kept_matches`` has no row for, so that it holds every
+      window grasp's.
+
+    Returns
+    -------
+    dict
+        What the join's record takes from it: ``searches`` (the searches' statistics),
+        ``searched`` (``"cover"`` or ``"all"``), and for the cover search ``singletons``,
+        ``cover`` and ``best_worst_q``.
+    """
     searches = _searches(con, feature_files, cfg, params(cfg), log, cluster)
-    sql.materialise(con, "match/cover_search/known_grasps")
-    con.execute("insert into searched select k.part, k.candidate from known_grasps as k "
-                "semi join refs as r on r.part = k.part and r.candidate = k.candidate").fetchall()
-    record = cover_search.run(con, log, searches, [])
+    if no_common_search(cfg, descent_follows=False) == "cover":
+        sql.materialise(con, "match/cover_search/known_grasps")
+        con.execute("insert into searched select k.part, k.candidate from known_grasps as k "
+                    "semi join refs as r on r.part = k.part and r.candidate = k.candidate").fetchall()
+        record = cover_search.run(con, log, searches, [])
+    else:
+        con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
+                    "anti join kept_matches as k on k.part = r.part and k.candidate = r.candidate").fetchall()
+        record = {"searches": [searches.search("the window's grasps the descent left")], "searched": "all"}
     searches.matches()
     con.execute("insert into kept_matches select * from matches").fetchall()
     con.execute("drop table matches").fetchall()
     return record
-
-
-def search_the_rest(con, feature_files, cfg, log=print, cluster=None):
-    """After a descent that found no common grasp either (``no_common = "later"``): search
-    every grasp of the window's join (``feature_files``) that table ``kept_matches`` has
-    no row for, and append their best matches to it, so that it holds every window
-    grasp's, as ``"all"`` gives. Returns the search's statistics."""
-    searches = _searches(con, feature_files, cfg, params(cfg), log, cluster)
-    con.execute("create or replace temp table todo as select r.part, r.candidate from refs as r "
-                "anti join kept_matches as k on k.part = r.part and k.candidate = r.candidate").fetchall()
-    stats = searches.search("the window's grasps the descent left")
-    searches.matches()
-    con.execute("insert into kept_matches select * from matches").fetchall()
-    con.execute("drop table matches").fetchall()
-    return stats
 
 
 def join_levels(con, cfg, part, refs, members, mode, log=print):
