@@ -72,7 +72,7 @@ def test_a_child_that_prints_before_it_serves_fails_the_job_and_does_not_hang(tm
     monkeypatch.setenv("CHILD_JOBS_CHATTER", "1")
     with child.Workers(JOBS) as w:
         why = _run(w, "write", tmp_path / "a.txt", timeout=30.0)
-    assert why == "the child answered 'chatter at import', not 'started'"
+    assert why == "the child answered 'chatter at import', not 'ready'"
     assert not (tmp_path / "a.txt").exists()
 
 

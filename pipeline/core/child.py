@@ -54,10 +54,10 @@ def run_module(module, args, timeout, writes):
 
 
 def serve(main):
-    """The child's side of a :class:`Worker`: for each line on stdin (a JSON list of
-    arguments) say ``started``, run ``main(*args)`` and answer one line, ``ok`` or
-    ``error <JSON message>`` (the exception's type and message); return at the end of
-    stdin.
+    """The child's side of a :class:`Worker`: say ``ready``; then for each line on stdin
+    (a JSON list of arguments) say ``started``, run ``main(*args)`` and answer one line,
+    ``ok`` or ``error <JSON message>`` (the exception's type and message); return at the
+    end of stdin.
 
     The lines go to the process's own stdout; whatever the library prints there (gmsh's
     C++ side included) goes to stderr instead, so it cannot break a line.
@@ -65,6 +65,8 @@ def serve(main):
     lines = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     sys.stdout = sys.stderr
+    lines.write("ready\n")
+    lines.flush()
     for job in sys.stdin:
         lines.write("started\n")
         lines.flush()
@@ -117,7 +119,9 @@ class Worker:
         """Run one job: :func:`run_module`'s ``args``, ``timeout`` (s) and ``writes``.
 
         A child that has ended while idle (killed, say) is replaced, and so is one that
-        ends before it says it has started the job: the job goes to a new one.
+        ends before it says it has started the job: the job goes to a new one. A new child
+        gets a job only once it says it is ready; one that prints anything else first (a
+        library at import) is killed and the job fails with that line.
 
         Returns
         -------
@@ -136,19 +140,18 @@ class Worker:
                 self._gone()            # it ended while idle
             if self._proc is None:
                 self._start()
+                said = self._line(deadline, timeout)
+                if said and said != "ready\n":     # not the protocol: no job goes there
+                    self._proc.kill()
+                    self._gone()
+                    return f"the child answered {said.strip()[:80]!r}, not 'ready'"
             start = os.fstat(self._stderr.fileno()).st_size      # this job's stderr begins here
             try:
                 self._proc.stdin.write(job)
             except OSError:             # (a broken pipe) it ended before the job reached it
                 pass
             said = self._line(deadline, timeout)
-            if said == "started\n":
-                break
-            if said:                    # not the protocol (it printed before serve began): no job runs there
-                self._proc.kill()
-                self._gone()
-                return f"the child answered {said.strip()[:80]!r}, not 'started'"
-            if attempt == 1:
+            if said == "started\n" or attempt == 1:
                 break
             self._gone()                # it ended before it took the job: a new child takes it
         answer = self._line(deadline, timeout) if said == "started\n" else said
@@ -157,7 +160,7 @@ class Worker:
             return _why(text, code, writes)
         if answer.startswith("error "):
             return json.loads(answer[len("error "):])
-        return None if Path(writes).exists() else f"it wrote no {Path(writes).name}"
+        return None if Path(writes).exists() else _why("", 0, writes)
 
     def _line(self, deadline, timeout):
         """The child's next line ('' once it has ended); past ``deadline`` it is killed and
