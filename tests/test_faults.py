@@ -16,7 +16,9 @@ from pipeline import run
 from pipeline.core import config, generations, sql
 
 ROOT = run.Path(__file__).resolve().parent.parent
-FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false"]
+# what a fault leaves is the subject, not the sag: the plate keeps the reruns fast (a worker
+# killed mid-solve is test_child's and test_remesh's)
+FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false", "--set", "physics.sag_model=plate"]
 
 
 def _cli(*args, **kw):
@@ -33,7 +35,7 @@ def _design(out):
 @pytest.fixture(scope="module")
 def reference(example_family, tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
-    cfg = config.load(None, ["quality.beta=20000", "report.figures=false"])
+    cfg = config.load(None, FAST[1::2])
     run.run(example_family, out, cfg, log=lambda m: None)
     return _design(out)
 

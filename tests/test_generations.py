@@ -20,7 +20,9 @@ from pipeline.core.errors import InputError
 from pipeline.output import session
 
 ROOT = Path(__file__).resolve().parent.parent
-FAST = ["quality.beta=20000", "report.figures=false"]
+# the run folder is the subject, not the sag: the plate keeps the many reruns fast (the shell's
+# runs are test_shell's, test_remesh's, test_real's and test_hostile's)
+FAST = ["quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
 
 
 def _cfg(*extra):

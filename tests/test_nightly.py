@@ -11,7 +11,7 @@ from pipeline.core import config
 from pipeline.mesh import examples
 
 ROOT = run.Path(__file__).resolve().parent.parent
-FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false"]
+FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false", "--set", "physics.sag_model=plate"]
 
 
 def nightly(*args):
@@ -50,7 +50,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
     assert nightly(str(root), "--out", str(out), "--quiet", *FAST) == 0
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert list(rows) == ["plates"] and rows["plates"]["parts"] == 3
-    cfg = config.load(ROOT / "configs" / "default.toml", ["quality.beta=20000", "report.figures=false"])
+    cfg = config.load(ROOT / "configs" / "default.toml", FAST[1::2])
     run.run(root / "plates", tmp_path / "fresh", cfg, log=lambda m: None)
     assert _design(out / "plates") == _design(tmp_path / "fresh")
     assert sorted(_design(out / "plates")[0][0]) == sorted(examples.SHAPES)

@@ -44,7 +44,8 @@ def test_a_terminal_gets_live_bars_with_rate_and_eta(example_family, tmp_path):
 
 def test_a_pipe_gets_the_plain_lines(example_family, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pipeline", "run", str(example_family), "--out",
-                           str(tmp_path / "r"), "--set", "quality.beta=20000", "--set", "report.figures=false"], cwd=ROOT, capture_output=True,
+                           str(tmp_path / "r"), "--set", "quality.beta=20000", "--set", "report.figures=false",
+                           "--set", "physics.sag_model=plate"], cwd=ROOT, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not re.search(r"\d+%\|", proc.stderr)
@@ -53,7 +54,8 @@ def test_a_pipe_gets_the_plain_lines(example_family, tmp_path):
 
 def test_quiet_prints_no_bar_on_a_terminal(example_family, tmp_path):
     rc, text = _run_in_a_terminal(["run", str(example_family), "--out", str(tmp_path / "r"),
-                                   "--set", "quality.beta=20000", "--set", "report.figures=false", "--quiet"])
+                                   "--set", "quality.beta=20000", "--set", "report.figures=false",
+                                   "--set", "physics.sag_model=plate", "--quiet"])
     assert rc == 0
     assert not re.search(r"\d+%\|", text) and "report:" not in text
     assert "common grasp" in text
