@@ -17,7 +17,7 @@ from pipeline.core import config, generations, sql
 
 ROOT = run.Path(__file__).resolve().parent.parent
 # what a fault leaves is the subject, not the sag: the plate keeps the reruns fast (a worker
-# killed mid-solve is test_child's and test_remesh's)
+# child that dies mid-job is test_child's)
 FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false", "--set", "physics.sag_model=plate"]
 
 
