@@ -13,6 +13,8 @@ from pipeline.mesh import examples
 from helpers import off, rotation
 
 FAST = ["quality.beta=20000", "report.figures=false"]   # the figures are test_report's
+PLATE = [*FAST, "physics.sag_model=plate"]   # where the subject is not the sag (the shell:
+                                            # test_planted_common_grasp and test_shell's)
 
 
 def _run(parts, out, overrides=FAST, path="configs/default.toml"):
@@ -52,8 +54,8 @@ def test_rigid_motion_and_shuffled_faces(example_family, tmp_path):
     rng = np.random.default_rng(5)
     v = src.vertices @ rotation(rng).T + rng.uniform(-500, 500, 3)
     (family / "moved.off").write_bytes(off(v, src.faces[rng.permutation(len(src.faces))]))
-    _run(example_family, tmp_path / "base")
-    moved = _run(family, tmp_path / "moved")
+    _run(example_family, tmp_path / "base", PLATE)
+    moved = _run(family, tmp_path / "moved", PLATE)
     assert moved["common"]
     assert moved["candidates"]["moved"] == moved["candidates"]["plate_hole"]
     import duckdb
@@ -123,7 +125,7 @@ def good_run(example_family, tmp_path_factory):
     """A complete run, the run folder that bad input must leave untouched."""
     out = tmp_path_factory.mktemp("good") / "out"
     assert cli.main(["run", str(example_family), "--out", str(out), "--quiet", "--set", "quality.beta=20000",
-                     "--set", "report.figures=false"]) == 0
+                     "--set", "report.figures=false", "--set", "physics.sag_model=plate"]) == 0
     return out
 
 
@@ -158,7 +160,7 @@ def test_common_grasps_are_counted_once(example_family, tmp_path):
     rng = np.random.default_rng(3)
     v = src.vertices @ rotation(rng).T + rng.uniform(-500, 500, 3)
     (family / "moved.off").write_bytes(off(v, src.faces))
-    result = _run(family, tmp_path / "r", [*FAST, "matches.mode=full"])
+    result = _run(family, tmp_path / "r", [*PLATE, "matches.mode=full"])
     assert result["common"]
     import duckdb
     both = duckdb.connect().execute("select count(*) from read_parquet($1) where n_parts = 2",
