@@ -237,23 +237,29 @@ def window_one(folder, n, config_path=None):
 
 
 def window_one_warm(folder, n):
-    """Compile this tree's kernels for ``n`` clamps (a tiny beta on ``folder``)."""
+    """Compile this tree's kernels for ``n`` clamps: a tiny beta on 40 band triangles of
+    every part of ``folder``, spread over each band, so that the paths the timed run takes
+    (a flat part's principal frame, a bent part's own) are compiled before it."""
     from pipeline.core import config
     from pipeline.mesh import boundary, parts
     from pipeline.search import quality
 
     cfg = config.load(None, [f"candidates.clamps={n}", "quality.beta=10"])
     with tempfile.TemporaryDirectory() as tmp:
-        p = parts.load(parts.discover(Path(folder))[0], cfg, Path(tmp))
-    b = boundary.band(p, cfg["boundary"]["layers"])
-    keep = np.arange(min(40, len(b["x"])))
-    quality.find_window({p.name: {k: np.asarray(v)[keep] for k, v in b.items()}}, cfg, np.random.default_rng(0),
-                        log=lambda m: None)
+        loaded = [parts.load(f, cfg, Path(tmp)) for f in parts.discover(Path(folder))]
+    for p in loaded:
+        b = boundary.band(p, cfg["boundary"]["layers"])
+        # 40 triangles spread over the whole band: the part's own shape (the first 40 of a
+        # bent part can be one flat face, which would walk the principal frame instead)
+        keep = np.unique(np.linspace(0, len(b["x"]) - 1, min(40, len(b["x"]))).astype(np.int64))
+        quality.find_window({p.name: {k: np.asarray(v)[keep] for k, v in b.items()}}, cfg,
+                            np.random.default_rng(0), log=lambda m: None)
 
 
 def window(limit, trees, names, clamps, repeat=1, config_path=None):
     """:func:`window_one` per family, n and tree, each in a fresh process (numba's cache
-    warm: every tree compiles once first, on a small family), ``repeat`` times, the trees
+    warm: every tree compiles once first, on 40 band triangles of each part timed), ``repeat``
+    times, the trees
     alternating which goes first; the median seconds per tree, and whether every tree
     kept the same grasps and values (digests)."""
     out = {}
@@ -261,9 +267,10 @@ def window(limit, trees, names, clamps, repeat=1, config_path=None):
     cmd = [str(ROOT / ".venv/bin/python"), str(ROOT / "bench/bench_clamps.py"), "_window_one"]
     conf = ["--config", str(Path(config_path).resolve())] if config_path else []
     for tree in trees:
-        for n in clamps:   # warm numba's cache of this tree
-            subprocess.run(cmd + [str(SHARED / "parts/step3"), str(n), "--beta-warm"], cwd=tree, env=envs[tree],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for n in clamps:   # warm numba's cache of this tree, on every family timed
+            for fam in names:
+                subprocess.run(cmd + [str(SHARED / WINDOW_FAMILIES[fam]), str(n), "--beta-warm"], cwd=tree,
+                               env=envs[tree], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     for fam in names:
         for n in clamps:
             runs = {tree: [] for tree in trees}
