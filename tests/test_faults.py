@@ -18,7 +18,8 @@ from pipeline.core import config, generations, sql
 ROOT = run.Path(__file__).resolve().parent.parent
 # what a fault leaves is the subject, not the sag: the plate keeps the reruns fast (a worker
 # child that dies mid-job is test_child's)
-FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false", "--set", "physics.sag_model=plate"]
+SETS = ["quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
+FAST = [a for kv in SETS for a in ("--set", kv)]     # SETS on the command line
 
 
 def _cli(*args, **kw):
@@ -35,7 +36,7 @@ def _design(out):
 @pytest.fixture(scope="module")
 def reference(example_family, tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
-    cfg = config.load(None, FAST[1::2])
+    cfg = config.load(None, SETS)
     run.run(example_family, out, cfg, log=lambda m: None)
     return _design(out)
 

@@ -11,7 +11,8 @@ from pipeline.core import config
 from pipeline.mesh import examples
 
 ROOT = run.Path(__file__).resolve().parent.parent
-FAST = ["--set", "quality.beta=20000", "--set", "report.figures=false", "--set", "physics.sag_model=plate"]
+SETS = ["quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
+FAST = [a for kv in SETS for a in ("--set", kv)]     # SETS on the command line
 
 
 def nightly(*args):
@@ -50,7 +51,7 @@ def test_nightly_incremental_and_isolated(tmp_path):
     assert nightly(str(root), "--out", str(out), "--quiet", *FAST) == 0
     rows = {r["family"]: r for r in pq.read_table(out / "nightly.parquet").to_pylist()}
     assert list(rows) == ["plates"] and rows["plates"]["parts"] == 3
-    cfg = config.load(ROOT / "configs" / "default.toml", FAST[1::2])
+    cfg = config.load(ROOT / "configs" / "default.toml", SETS)
     run.run(root / "plates", tmp_path / "fresh", cfg, log=lambda m: None)
     assert _design(out / "plates") == _design(tmp_path / "fresh")
     assert sorted(_design(out / "plates")[0][0]) == sorted(examples.SHAPES)
