@@ -5,6 +5,8 @@ a fresh child."""
 import os
 import signal
 import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -93,3 +95,41 @@ def test_the_remesh_of_a_worker_is_the_remesh_of_a_fresh_child():
     for p, (v, f, info) in zip(pads, kept):
         v1, f1, info1 = remesh.graded(part.vertices, part.faces, p, cfg)
         assert np.array_equal(v, v1) and np.array_equal(f, f1) and info == info1
+
+
+def test_shared_workers_are_one_per_module_kept_from_run_to_run(tmp_path):
+    w = child.shared(JOBS)
+    assert child.shared(JOBS) is w and child.shared(remesh.MODULE) is not w
+    for k in range(2):      # two callers in turn, as two runs in one process
+        assert _run(child.shared(JOBS), "write", tmp_path / f"{k}.txt") is None
+    pids = {(tmp_path / f"{k}.txt").read_text().split()[-1] for k in range(2)}
+    assert len(pids) == 1
+
+
+def test_a_forked_process_gets_its_own_shared_workers(tmp_path):
+    parent = child.shared(JOBS)
+    assert _run(parent, "write", tmp_path / "parent.txt") is None
+    pid = os.fork()
+    if pid == 0:            # the fork: its own workers, its own child
+        code = 1
+        try:
+            mine = child.shared(JOBS)
+            code = 0 if mine is not parent and _run(mine, "write", tmp_path / "fork.txt") is None else 1
+        finally:
+            os._exit(code)
+    assert os.waitpid(pid, 0)[1] == 0
+    assert (tmp_path / "fork.txt").read_text().split()[-1] != (tmp_path / "parent.txt").read_text().split()[-1]
+
+
+def test_the_shared_child_ends_with_its_process(tmp_path):
+    script = ("import sys; from pipeline.core import child; "
+              f"print(child.shared({JOBS!r}).run(['write', sys.argv[1]], 30, sys.argv[1]))")
+    out = tmp_path / "a.txt"
+    proc = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=60,
+                          cwd=child.ROOT)
+    assert proc.returncode == 0 and proc.stdout.strip() == "None", proc.stderr
+    pid = int(out.read_text().split()[-1])
+    with pytest.raises(ProcessLookupError):     # gone (and reaped) by the time its parent exited
+        for _ in range(50):
+            os.kill(pid, 0)
+            time.sleep(0.1)

@@ -5,8 +5,11 @@ error message, not the run: the CAD mesher (:mod:`pipeline.mesh.cad`), the STEP 
 
 :func:`run_module` starts one interpreter per job; :class:`Workers` keep one running per
 thread and give it one job after another (:func:`serve` is the child's side), so many
-small jobs (a remesh per placement) pay the start once, with the same answers.
+small jobs (a remesh per placement) pay the start once, with the same answers;
+:func:`shared` keeps a module's Workers for the whole process, so that every run in one
+process (the nightly's families, a test session's runs) pays it once too.
 """
+import atexit
 import json
 import os
 import select
@@ -229,3 +232,27 @@ class Workers:
 
     def __exit__(self, *exc):
         self.close()
+
+
+_SHARED = {}                    # module -> (pid that made it, Workers)
+_SHARED_LOCK = threading.Lock()
+
+
+def shared(module):
+    """This process's :class:`Workers` of ``module``, made on first use and ended when the
+    process exits (a child also ends by itself at the end of its stdin, when the process
+    is killed). A process forked from this one makes its own: the children and their pipes
+    are the parent's."""
+    with _SHARED_LOCK:
+        pid, workers = _SHARED.get(module, (None, None))
+        if pid != os.getpid():
+            workers = Workers(module)
+            _SHARED[module] = (os.getpid(), workers)
+        return workers
+
+
+@atexit.register
+def _end_shared():
+    for pid, workers in list(_SHARED.values()):
+        if pid == os.getpid():
+            workers.close()

@@ -11,7 +11,8 @@
   contact along its axis (the contact is the segment's first vertex), and the gripper
   frame: three 100 mm segments from the origin along x, y and z. Millimetres. This is the
   clamp layout a designer imports to model the end-effector. gmsh runs in a child
-  process, so the CAD kernel's console output stays out of the run's log.
+  process, so the CAD kernel's console output stays out of the run's log; the child is
+  kept for the next design written in the same process (:func:`pipeline.core.child.shared`).
 """
 import json
 import sys
@@ -20,12 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from ..core import store
-from ..core.child import run_module
+from ..core.child import SERVE, serve, shared
 
 MARKER_MM = 5.0
 ROD_MM = 40.0
 FRAME_MM = 100.0
 METRES_PER_MM = 1e-3
+MODULE = "pipeline.design.export"   # the child process that writes the STEP file
 
 
 def _rod(axis, length, radius):
@@ -117,7 +119,7 @@ def write_step(doc, path):
         spec.write_text(json.dumps(segments(doc)))
         step = tmp.with_suffix(".step")
         try:
-            why = run_module("pipeline.design.export", [spec, step], 120, step)
+            why = shared(MODULE).run([spec, step], 120, step)
             if why is not None:
                 raise RuntimeError(f"{path}: gmsh could not write the STEP file: {why}")
             step.replace(tmp)
@@ -128,4 +130,7 @@ def write_step(doc, path):
 
 
 if __name__ == "__main__":
+    if sys.argv[1:] == [SERVE]:       # a Worker's child: one design after another
+        serve(_write_step)
+        sys.exit(0)
     _write_step(sys.argv[1], sys.argv[2])

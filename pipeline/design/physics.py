@@ -44,7 +44,7 @@ from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
-from ..core.child import Workers
+from ..core import child
 from ..core.geometry import face_geometry, placed_errors
 from . import remesh, shell
 
@@ -464,9 +464,10 @@ class Evaluator:
             gravity = -np.asarray(transform, float)[:3, :3][2]    # the gripper's -z in part coordinates
             solves[key] = (part, sh, points, faces, gravity)
         out = {}
-        # the remeshes run in gmsh children kept from one placement to the next (one per thread)
-        with Workers(remesh.MODULE) as meshers, \
-                ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
+        # the remeshes run in gmsh children kept from one placement to the next (one per
+        # thread), and from one run to the next in this process
+        meshers = child.shared(remesh.MODULE)
+        with ThreadPoolExecutor(max_workers=min(self.workers, max(len(solves), 1))) as pool:
             # a part whose remesh did not serve once is not remeshed again (self.not_graded)
             futures = {key: pool.submit(shell.graded_sag, part, self.cfg, sh.thickness, points, faces, gravity,
                                         self.workdir, sh, self.not_graded.get(part.name), meshers) if graded else

@@ -725,11 +725,11 @@ WORK_TABLES = ("member_features", "ref_features", "range_features", "members", "
 def drop_work_tables(con):
     """Free the join's intermediate tables and views (``matches`` stays)."""
     con.execute("drop view if exists asked").fetchall()
+    kinds = dict(con.execute("select table_name, table_type from information_schema.tables "
+                             "where table_name in (select unnest($1::varchar[]))", [list(WORK_TABLES)]).fetchall())
     for name in WORK_TABLES:
-        kind = con.execute("select table_type from information_schema.tables where table_name = $1",
-                           [name]).fetchall()
-        if kind:
-            con.execute(f'drop {"view" if kind[0][0] == "VIEW" else "table"} "{name}"').fetchall()
+        if name in kinds:
+            con.execute(f'drop {"view" if kinds[name] == "VIEW" else "table"} "{name}"').fetchall()
 
 
 def _parts(con):

@@ -30,6 +30,12 @@ def _lists(values):
                                     pa.array(np.ascontiguousarray(values).reshape(-1)))
 
 
+def _name_column(name, rows):
+    """The column ``part``: ``name`` ``rows`` times (one string array, built in C, not
+    from a Python list of ``rows`` strings)."""
+    return pa.repeat(pa.scalar(name, pa.string()), rows)
+
+
 def feature_columns(sides, angles, h, dist=None, chirality=None, height=None):
     """The feature columns of grasps or views: ``side_k``, ``polar_k``, ``azimuth_k``, the
     side bins ``bin_k`` (bin width ``h``, :func:`pipeline.core.rule.side_bin`) and, given the
@@ -121,7 +127,7 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
     q = values / window.v_max
     n = len(values)
     ids = np.arange(first, first + n, dtype=np.int64)
-    cand = {"part": pa.array([name] * n, pa.string()), "candidate": ids,
+    cand = {"part": _name_column(name, n), "candidate": ids,
             "level": np.full(n, level, dtype=np.int32)}
     for k in range(nc):
         cand[f"face_{k}"] = face[order[:, k]]
@@ -142,7 +148,7 @@ def tables(name, grasps, values, band, window, cfg, first=0, level=0):
                 vfurther = (vd, vch, vh)
             built += len(vc)
             vc = vc + a
-            view = {"part": pa.array([name] * len(vc), pa.string()), "candidate": ids[vc], "view": vv,
+            view = {"part": _name_column(name, len(vc)), "candidate": ids[vc], "view": vv,
                     "level": np.full(len(vc), level, dtype=np.int32), "q": q[vc]}
             view.update(feature_columns(vs, va, h, *vfurther))
             yield pa.table(view)
