@@ -25,9 +25,9 @@ ROOT = run.Path(__file__).resolve().parent.parent
 BASE = ["quality.beta=20000", "report.figures=false", "physics.sag_model=plate"]
 
 
-def _run(folder, out, overrides=()):
+def _run(folder, out, overrides=(), log=lambda m: None):
     cfg = config.load(ROOT / "configs" / "default.toml", BASE + list(overrides))
-    return run.run(folder, out, cfg, log=lambda m: None)
+    return run.run(folder, out, cfg, log=log)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,10 @@ def flange_family(tmp_path_factory):
 @pytest.fixture(scope="module")
 def descended(flange_family, tmp_path_factory):
     out = tmp_path_factory.mktemp("descended") / "r"
-    return out, _run(flange_family, out)
+    lines = []
+    result = _run(flange_family, out, log=lines.append)
+    result["log"] = lines       # what a user read (not in run.json)
+    return out, result
 
 
 def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
@@ -50,6 +53,14 @@ def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
     assert result["candidates"]["small_flange"] < 10
     assert result["descent"] == {"enabled": False, "ran": False}
     assert pq.read_table(tmp_path / "r" / "descent.parquet").num_rows == 0
+
+
+def test_a_descent_level_reports_the_parts_it_has_searched(descended):
+    _, result = descended
+    # the leader's two other parts, one after another, then the level's line
+    said = [m for m in result["log"] if m.startswith("matches: descent level 1")]
+    assert said[-2].startswith("matches: descent level 1: compatible grasps: parts 2/2"), said
+    assert said[-1].startswith("matches: descent level 1: small_flange Q"), said
 
 
 def test_the_descent_finds_the_planted_grasp(descended):

@@ -55,7 +55,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pyarrow as pa
 
-from ..core import config, rule, sql, store
+from ..core import config, progress, rule, sql, store
 from ..search import candidates, cells, quality
 from . import matches
 
@@ -178,9 +178,10 @@ class Descent:
         keep = ~quality.in_window(values, self.window, name)
         return w.order[triples[keep]].astype(np.int64), values[keep], found, int(kept.sum())
 
-    def level(self, k, out):
-        """Find level ``k``'s candidates and write them; returns its :class:`Level`, or why
-        the search stops: ``"floor"`` (the leader has no grasp left above the floor) or
+    def level(self, k, out, log=print):
+        """Find level ``k``'s candidates and write them, reporting the parts searched
+        (:func:`pipeline.core.progress.report`); returns its :class:`Level`, or why the
+        search stops: ``"floor"`` (the leader has no grasp left above the floor) or
         ``"size budget"``."""
         if self.added >= int(self.cfg["descent"]["candidates"]):
             return "size budget"
@@ -199,12 +200,15 @@ class Descent:
         new = {self.leader: (w.order[triples].astype(np.int64), values)}
         lvl.compatible[self.leader] = len(values)
         lvl.thinned[self.leader] = 0
-        for name in self.parts:
-            if name != self.leader:
-                tri, val, found, kept = self._compatible(name, keys)
-                new[name] = (tri, val)
-                lvl.compatible[name] = found
-                lvl.thinned[name] = found - kept
+        others = [name for name in self.parts if name != self.leader]
+        what = f"matches: descent level {k}: compatible grasps"
+        progress.report(log, what, 0, len(others), "parts")
+        for done, name in enumerate(others, 1):
+            tri, val, found, kept = self._compatible(name, keys)
+            new[name] = (tri, val)
+            lvl.compatible[name] = found
+            lvl.thinned[name] = found - kept
+            progress.report(log, what, done, len(others), "parts")
         self.v_below = np.nextafter(values[-1], 0.0)
         for name, (tri, val) in new.items():
             cand, view = candidates.tables(name, tri, val, self.bands[name], self.window, self.cfg,
@@ -264,7 +268,7 @@ def run(con, out, bands, window, cfg, names, log=print):
             stopped = "time budget"
             break
         k += 1
-        lvl = d.level(k, out)
+        lvl = d.level(k, out, log)
         if isinstance(lvl, str):
             stopped = lvl
             break
