@@ -55,7 +55,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pyarrow as pa
 
-from ..core import config, progress, rule, sql, store
+from ..core import config, rule, sql, store
+from ..core.spread import Serial
 from ..search import candidates, cells, quality
 from . import matches
 
@@ -180,7 +181,7 @@ class Descent:
 
     def level(self, k, out, log=print):
         """Find level ``k``'s candidates and write them, reporting the parts searched
-        (:func:`pipeline.core.progress.report`); returns its :class:`Level`, or why the
+        (:class:`pipeline.core.spread.Serial`); returns its :class:`Level`, or why the
         search stops: ``"floor"`` (the leader has no grasp left above the floor) or
         ``"size budget"``."""
         if self.added >= int(self.cfg["descent"]["candidates"]):
@@ -201,14 +202,12 @@ class Descent:
         lvl.compatible[self.leader] = len(values)
         lvl.thinned[self.leader] = 0
         others = [name for name in self.parts if name != self.leader]
-        what = f"matches: descent level {k}: compatible grasps"
-        progress.report(log, what, 0, len(others), "parts")
-        for done, name in enumerate(others, 1):
-            tri, val, found, kept = self._compatible(name, keys)
+        found = Serial(log).map(self._compatible, [(name, keys) for name in others],
+                                f"matches: descent level {k}: compatible grasps")
+        for name, (tri, val, n_found, kept) in zip(others, found):
             new[name] = (tri, val)
-            lvl.compatible[name] = found
-            lvl.thinned[name] = found - kept
-            progress.report(log, what, done, len(others), "parts")
+            lvl.compatible[name] = n_found
+            lvl.thinned[name] = n_found - kept
         self.v_below = np.nextafter(values[-1], 0.0)
         for name, (tri, val) in new.items():
             cand, view = candidates.tables(name, tri, val, self.bands[name], self.window, self.cfg,
