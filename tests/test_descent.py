@@ -40,10 +40,8 @@ def flange_family(tmp_path_factory):
 @pytest.fixture(scope="module")
 def descended(flange_family, tmp_path_factory):
     out = tmp_path_factory.mktemp("descended") / "r"
-    lines = []
-    result = _run(flange_family, out, log=lines.append)
-    result["log"] = lines       # what a user read (not in run.json)
-    return out, result
+    lines = []      # what a user reads in the log
+    return out, _run(flange_family, out, log=lines.append), lines
 
 
 def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
@@ -56,15 +54,15 @@ def test_the_paper_window_has_no_common_grasp(flange_family, tmp_path):
 
 
 def test_a_descent_level_reports_the_parts_it_has_searched(descended):
-    _, result = descended
+    _, _, lines = descended
     # the leader's two other parts, one after another, then the level's line
-    said = [m for m in result["log"] if m.startswith("matches: descent level 1")]
+    said = [m for m in lines if m.startswith("matches: descent level 1")]
     assert said[-2].startswith("matches: descent level 1: compatible grasps: parts 2/2"), said
     assert said[-1].startswith("matches: descent level 1: small_flange Q"), said
 
 
 def test_the_descent_finds_the_planted_grasp(descended):
-    out, result = descended
+    out, result, _ = descended
     assert result["common"] and result["grasps"] == 1 and result["verified_placements"] == 3
     d = result["descent"]
     assert d["ran"] and d["leader"] == "small_flange" and d["stopped"] == "common"
@@ -83,7 +81,7 @@ def test_the_descent_finds_the_planted_grasp(descended):
 
 
 def test_the_descent_is_recorded(descended):
-    out, result = descended
+    out, result, _ = descended
     table = pq.read_table(out / "descent.parquet").to_pydict()
     levels = result["descent"]["levels"]
     assert sorted(set(table["level"])) == [lvl["level"] for lvl in levels]
@@ -318,7 +316,7 @@ def test_a_match_lies_in_the_cells_of_its_reference():
 def test_a_descent_killed_mid_level_is_picked_up(descended, flange_family, tmp_path):
     """A run killed after a descent level wrote its candidates reruns the matches stage
     without the stale level files and ends with the same design."""
-    _, want = descended
+    _, want, _ = descended
     out = tmp_path / "r"
     env = {**__import__("os").environ, "SMCOG_DIE_AT": "matches:descent level 1"}
     args = [sys.executable, "-m", "pipeline", "run", str(flange_family), "--out", str(out), "--quiet",
